@@ -1,0 +1,38 @@
+# Two commands do all the set-up on a fresh machine:  `make demo`  and  `make test`.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test lint install browser clean
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	@# the CPU build of torch on this platform, before the project (else pip takes a CUDA build)
+	$(PY) -m pip install -q torch==2.13.0 || $(PY) -m pip install -q 'torch>=2.4'
+	$(PY) -m pip install -q -e '.[dev]'
+	@touch $(STAMP)
+
+install: $(STAMP)
+
+# headless Chromium for the browser tests (Debian package; Playwright cannot fetch its own here)
+browser:
+	@command -v chromium >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
+	  else echo "chromium missing: apt-get install -y chromium (browser tests will fail)"; fi; }
+
+demo: $(STAMP)
+	$(VENV)/bin/safeland demo $(ARGS)
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check safeland webui tests
+	$(VENV)/bin/mypy safeland
+
+test: $(STAMP) browser lint
+	$(VENV)/bin/pytest -q $(PYTEST_ARGS)
+
+clean:
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

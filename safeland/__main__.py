@@ -1,0 +1,7 @@
+"""`python -m safeland` is `safeland`."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())

@@ -1,0 +1,12 @@
+"""CLI subcommands, one module each; every module exposes `register(subparsers)`.
+
+Add a module here to add a command; `safeland.cli` imports them in this order. Modules keep heavy
+imports inside their handlers so `safeland --help` stays fast.
+"""
+
+from __future__ import annotations
+
+COMMAND_MODULES: tuple[str, ...] = (
+    "safeland.commands.config_cmd",
+    "safeland.commands.bench_cmd",
+)

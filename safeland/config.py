@@ -1,0 +1,317 @@
+"""One typed configuration, a section per stage, every default from the SafeLand paper.
+
+Loaded once at the edge (`load_config`) from TOML; `to_toml` writes the effective configuration.
+Validation happens in each section's `__post_init__` and raises `ConfigError` naming the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Union
+
+from .classes import CLASS_NAMES
+from .errors import ConfigError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = [
+    "BehaviorConfig",
+    "CameraConfig",
+    "FusionConfig",
+    "MapConfig",
+    "SafelandConfig",
+    "SegmentationConfig",
+    "SpotsConfig",
+    "load_config",
+    "config_from_dict",
+    "to_toml",
+]
+
+
+def _positive(section: str, name: str, value: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ConfigError(f"{section}.{name}: must be a positive number, got {value!r}")
+
+
+def _fraction(section: str, name: str, value: float, *, open_low: bool = False) -> None:
+    ok = isinstance(value, (int, float)) and math.isfinite(value) and 0.0 <= value <= 1.0
+    if ok and open_low and value == 0.0:
+        ok = False
+    if not ok:
+        lo = "(0" if open_low else "[0"
+        raise ConfigError(f"{section}.{name}: must be in {lo}, 1], got {value!r}")
+
+
+def _class_names(section: str, name: str, values: tuple[str, ...]) -> None:
+    for v in values:
+        if v not in CLASS_NAMES:
+            raise ConfigError(f"{section}.{name}: unknown class {v!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class CameraConfig:
+    """Default camera when a source brings no CameraInfo (pixels, degrees, metres)."""
+
+    width_px: int = 640
+    height_px: int = 480
+    hfov_deg: float = 60.0
+    #: plumb_bob distortion k1, k2, p1, p2, k3
+    distortion: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    #: mount: camera pitch from nadir about body y, degrees (0 = straight down)
+    mount_pitch_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        for n in ("width_px", "height_px"):
+            v = getattr(self, n)
+            if not (isinstance(v, int) and v > 0):
+                raise ConfigError(f"camera.{n}: must be a positive integer, got {v!r}")
+        if not (0.0 < self.hfov_deg < 179.0):
+            raise ConfigError(f"camera.hfov_deg: must be in (0, 179), got {self.hfov_deg!r}")
+        if len(self.distortion) != 5:
+            raise ConfigError("camera.distortion: needs 5 plumb_bob coefficients k1 k2 p1 p2 k3")
+
+
+@dataclass(frozen=True, slots=True)
+class MapConfig:
+    """The metric ground map: world-aligned, centred under the UAV."""
+
+    size_m: float = 100.0
+    cell_m: float = 0.25
+    #: below this largest class value a cell is UNKNOWN
+    evidence_threshold: float = 0.25
+    #: rays meeting the ground farther than this multiple of AGL are not mapped (grazing rays)
+    max_range_agl_factor: float = 4.0
+
+    def __post_init__(self) -> None:
+        _positive("map", "size_m", self.size_m)
+        _positive("map", "cell_m", self.cell_m)
+        _fraction("map", "evidence_threshold", self.evidence_threshold, open_low=True)
+        _positive("map", "max_range_agl_factor", self.max_range_agl_factor)
+        if self.size_m / self.cell_m < 8:
+            raise ConfigError("map.size_m: must span at least 8 cells")
+
+    @property
+    def cells(self) -> int:
+        """Map side in cells."""
+        return int(round(self.size_m / self.cell_m))
+
+
+@dataclass(frozen=True, slots=True)
+class FusionConfig:
+    """Bayesian fusion with semantic decay (DESIGN step 4)."""
+
+    #: the decay factor: EMA weight of the previous map and linear decay per unobserved frame
+    alpha: float = 0.1
+    #: the conservative person rule: argmax person -> likelihood of person = 1
+    person_rule: bool = True
+    #: weight of a uniform distribution mixed into the prior, so no class is ever impossible
+    prior_floor: float = 0.05
+
+    def __post_init__(self) -> None:
+        _fraction("fusion", "alpha", self.alpha, open_low=True)
+        _fraction("fusion", "prior_floor", self.prior_floor)
+
+
+@dataclass(frozen=True, slots=True)
+class SpotsConfig:
+    """Landing spots by distance transform (DESIGN step 5)."""
+
+    r_safe_m: float = 3.0
+    #: ranked safe set; earlier classes win clearance ties
+    safe_classes: tuple[str, ...] = ("grass", "gravel")
+    #: "clearance" (largest clearance) or "nearest" (nearest candidate to the UAV)
+    policy: str = "clearance"
+
+    def __post_init__(self) -> None:
+        _positive("spots", "r_safe_m", self.r_safe_m)
+        if not self.safe_classes:
+            raise ConfigError("spots.safe_classes: needs at least one class")
+        _class_names("spots", "safe_classes", self.safe_classes)
+        if self.policy not in ("clearance", "nearest"):
+            raise ConfigError(
+                f"spots.policy: must be 'clearance' or 'nearest', got {self.policy!r}"
+            )
+
+
+@dataclass(frozen=True, slots=True)
+class BehaviorConfig:
+    """The behaviour tree's altitudes (metres AGL), pause and watchdogs (seconds)."""
+
+    search_altitude_m: float = 15.0
+    min_radius_altitude_m: float = 5.0
+    landing_altitude_m: float = 2.0
+    pause_s: float = 5.0
+    stale_perception_s: float = 1.0
+    #: horizontal distance to the waypoint at which the descent may start
+    waypoint_tolerance_m: float = 0.5
+    #: horizontal speed while searching with no candidate
+    search_speed_m_s: float = 3.0
+
+    def __post_init__(self) -> None:
+        for n in (
+            "search_altitude_m",
+            "min_radius_altitude_m",
+            "landing_altitude_m",
+            "pause_s",
+            "stale_perception_s",
+            "waypoint_tolerance_m",
+            "search_speed_m_s",
+        ):
+            _positive("behavior", n, getattr(self, n))
+        if not (self.landing_altitude_m < self.min_radius_altitude_m < self.search_altitude_m):
+            raise ConfigError(
+                "behavior.min_radius_altitude_m: need landing < min_radius < search altitude"
+            )
+
+
+@dataclass(frozen=True, slots=True)
+class SegmentationConfig:
+    """Which segmenter runs and where its model lives."""
+
+    #: truth | noisy | segformer | onnx | model (the shipped model)
+    backend: str = "truth"
+    model_path: str = ""
+    threads: int = 2
+
+    def __post_init__(self) -> None:
+        if self.backend not in ("truth", "noisy", "segformer", "onnx", "model"):
+            raise ConfigError(
+                "segmentation.backend: must be one of truth, noisy, segformer, onnx, model; "
+                f"got {self.backend!r}"
+            )
+        if not (isinstance(self.threads, int) and self.threads > 0):
+            raise ConfigError(f"segmentation.threads: must be a positive integer, got {self.threads!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class SafelandConfig:
+    """The whole configuration; a section per stage."""
+
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    map: MapConfig = field(default_factory=MapConfig)
+    fusion: FusionConfig = field(default_factory=FusionConfig)
+    spots: SpotsConfig = field(default_factory=SpotsConfig)
+    behavior: BehaviorConfig = field(default_factory=BehaviorConfig)
+    segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
+
+    def replace(self, **sections: Any) -> SafelandConfig:
+        """Return a copy with whole sections replaced."""
+        return dataclasses.replace(self, **sections)
+
+    def with_overrides(self, overrides: dict[str, Any]) -> SafelandConfig:
+        """Return a copy with dotted keys overridden, e.g. ``{"fusion.alpha": 0.2}``."""
+        nested: dict[str, dict[str, Any]] = {}
+        for key, value in overrides.items():
+            section, _, name = key.partition(".")
+            if not name:
+                raise ConfigError(f"{key}: expected section.key")
+            nested.setdefault(section, {})[name] = value
+        return _merge(self, nested, prefix="")
+
+
+def _coerce(prefix: str, tp: Any, value: Any) -> Any:
+    origin = typing.get_origin(tp)
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{prefix}: must be a list, got {value!r}")
+        (item_tp, *_rest) = typing.get_args(tp)
+        return tuple(_coerce(prefix, item_tp, v) for v in value)
+    if origin in (Union, types.UnionType):
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{prefix}: must be a number, got {value!r}")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{prefix}: must be an integer, got {value!r}")
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{prefix}: must be true or false, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{prefix}: must be a string, got {value!r}")
+        return value
+    return value
+
+
+def _merge(obj: Any, data: dict[str, Any], *, prefix: str) -> Any:
+    if not isinstance(data, dict):
+        raise ConfigError(f"{prefix.rstrip('.')}: must be a table")
+    hints = typing.get_type_hints(type(obj))
+    names = {f.name for f in dataclasses.fields(obj)}
+    changes: dict[str, Any] = {}
+    for key, value in data.items():
+        if key not in names:
+            raise ConfigError(f"{prefix}{key}: unknown key")
+        tp = hints[key]
+        current = getattr(obj, key)
+        if dataclasses.is_dataclass(current):
+            changes[key] = _merge(current, value, prefix=f"{prefix}{key}.")
+        else:
+            changes[key] = _coerce(f"{prefix}{key}", tp, value)
+    try:
+        return dataclasses.replace(obj, **changes)
+    except TypeError as err:  # pragma: no cover - guarded by the checks above
+        raise ConfigError(f"{prefix.rstrip('.')}: {err}") from err
+
+
+def config_from_dict(data: dict[str, Any]) -> SafelandConfig:
+    """Build a config from a nested dict (as TOML parses it), over the defaults."""
+    return _merge(SafelandConfig(), data, prefix="")
+
+
+def load_config(path: str | Path | None) -> SafelandConfig:
+    """Load a TOML file over the defaults; `None` gives the defaults.
+
+    Raises:
+        ConfigError: missing file, TOML syntax, unknown key or bad value (the message names it).
+    """
+    if path is None:
+        return SafelandConfig()
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as err:
+        raise ConfigError(f"{p}: cannot read config ({err.strerror or err})") from err
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{p}: invalid TOML ({err})") from err
+    return config_from_dict(data)
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        escaped = v.replace("\\", "\\\\").replace('"', '\\"')
+        return f'"{escaped}"'
+    if isinstance(v, (tuple, list)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def to_toml(cfg: SafelandConfig) -> str:
+    """The effective configuration as TOML that `load_config` reads back to an equal config."""
+    lines: list[str] = []
+    for f in dataclasses.fields(cfg):
+        section = getattr(cfg, f.name)
+        lines.append(f"[{f.name}]")
+        for sf in dataclasses.fields(section):
+            lines.append(f"{sf.name} = {_toml_value(getattr(section, sf.name))}")
+        lines.append("")
+    return "\n".join(lines)

@@ -1,0 +1,446 @@
+"""The metric ground map: registration, projection of a softmax onto it, Bayesian fusion, decay.
+
+Method (DESIGN steps 2-4). The map is world-aligned, `N x N` cells of `cell_m`, centred under the
+UAV with its origin snapped to whole cells, so registration is an exact whole-cell shift.
+
+Storage, chosen so one frame touches only its footprint:
+
+- a ring buffer indexed by world cell index modulo N: registration clears the rows and columns
+  that enter and never moves data;
+- lazy decay: each cell keeps its class values as of its last observation and the frame index of
+  that observation; the decayed value `max(0, v - alpha * frames_since)` equals applying
+  `max(0, v - alpha)` once per unobserved frame (clamped linear decay composes exactly);
+- per-cell summaries (best non-person value and class, person value) so the filtered class map
+  of the whole map costs a few passes over N x N scalars, not N x N x 20.
+
+`fuse_observed` and `decay_unobserved` are the pure reference rules; `GroundMap` applies them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from .camera import PinholeCamera
+from .classes import NUM_CLASSES, UNKNOWN, Cls
+from .config import FusionConfig, MapConfig
+from .errors import InvalidInputError
+from .geometry import footprint_on_ground
+
+__all__ = [
+    "GroundMap",
+    "MapSnapshot",
+    "Observation",
+    "decay_unobserved",
+    "filtered_classes",
+    "fuse_observed",
+]
+
+F32 = npt.NDArray[np.float32]
+PERSON = int(Cls.PERSON)
+_EPS = 1e-12
+
+
+def fuse_observed(
+    prior: npt.ArrayLike,
+    likelihood: npt.ArrayLike,
+    *,
+    alpha: float,
+    person_rule: bool = True,
+    prior_floor: float = 0.05,
+) -> F32:
+    """Bayes update + EMA for observed cells; class axis last.
+
+    `Q` is the prior normalised (uniform where it holds no evidence) mixed with `prior_floor` of a
+    uniform distribution, so a class the map has never seen (a person walking onto grass) can
+    still win. If the likelihood's argmax is person, its person value is forced to 1.
+    `P = L*Q / sum(L*Q)` (epsilon-guarded) and `M_t = alpha * M_{t-1} + (1 - alpha) * P`.
+
+    Args:
+        prior: `M_{t-1}` (..., C), values in [0, 1], per-cell sum <= 1.
+        likelihood: projected softmax (..., C); any non-negative values (all zeros allowed).
+    Returns:
+        `M_t` (..., C) float32.
+    """
+    M = np.asarray(prior, dtype=np.float32)
+    L = np.array(likelihood, dtype=np.float32, copy=True)
+    C = M.shape[-1]
+    if L.shape != M.shape:
+        raise InvalidInputError(f"fusion: likelihood shape {L.shape} != map shape {M.shape}")
+    L = np.nan_to_num(L, nan=0.0, posinf=1.0, neginf=0.0)
+    np.clip(L, 0.0, None, out=L)
+    if person_rule:
+        is_person = (np.argmax(L, axis=-1) == PERSON) & (L[..., PERSON] > 0)
+        L[..., PERSON] = np.where(is_person, 1.0, L[..., PERSON])
+    s = M.sum(axis=-1, keepdims=True)
+    Q = np.where(s > _EPS, M / np.maximum(s, _EPS), 1.0 / C)
+    Q = (1.0 - prior_floor) * Q + prior_floor / C
+    LQ = L * Q
+    norm = LQ.sum(axis=-1, keepdims=True)
+    P = np.where(norm > _EPS, LQ / np.maximum(norm, _EPS), 0.0)
+    out = alpha * M + (1.0 - alpha) * P
+    return np.clip(out, 0.0, 1.0).astype(np.float32)
+
+
+def decay_unobserved(values: npt.ArrayLike, *, alpha: float, frames: int = 1) -> F32:
+    """Linear decay of every class but person for cells out of view; class axis last."""
+    M = np.array(values, dtype=np.float32, copy=True)
+    keep = M[..., PERSON].copy()
+    M = np.maximum(M - np.float32(alpha * frames), 0.0)
+    M[..., PERSON] = keep
+    return M
+
+
+def filtered_classes(values: npt.ArrayLike, *, threshold: float) -> npt.NDArray[np.uint8]:
+    """argmax class where the largest value reaches `threshold`, else UNKNOWN; class axis last.
+
+    Person wins ties (the conservative choice).
+    """
+    M = np.asarray(values, dtype=np.float32)
+    others = M.copy()
+    others[..., PERSON] = -1.0
+    best = others.max(axis=-1)
+    cls = others.argmax(axis=-1).astype(np.uint8)
+    person = M[..., PERSON]
+    person_wins = (person >= best) & (person >= threshold)
+    out = np.where(best >= threshold, cls, np.uint8(UNKNOWN)).astype(np.uint8)
+    out[person_wins] = PERSON
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class Observation:
+    """One segmented frame, ready to map.
+
+    Attributes:
+        probs: softmax (C, h, w) float32 at the segmenter's output resolution.
+        camera: intrinsics at that resolution.
+        T_world_cam: 4x4 camera pose in the world (ENU).
+        z_ground_m: ground height for this frame, `z_uav - agl`.
+        agl_m: height of the camera above that ground, metres.
+    """
+
+    probs: F32
+    camera: PinholeCamera
+    T_world_cam: npt.NDArray[np.float64]
+    z_ground_m: float
+    agl_m: float
+
+    def __post_init__(self) -> None:
+        p = self.probs
+        if not isinstance(p, np.ndarray) or p.ndim != 3 or p.shape[0] != NUM_CLASSES:
+            shape = getattr(p, "shape", None)
+            raise InvalidInputError(
+                f"softmax: expected shape ({NUM_CLASSES}, h, w), got {shape}"
+            )
+        if p.shape[1:] != (self.camera.height_px, self.camera.width_px):
+            raise InvalidInputError(
+                f"softmax: {p.shape[2]}x{p.shape[1]} does not match the camera's "
+                f"{self.camera.width_px}x{self.camera.height_px}"
+            )
+        if not (math.isfinite(self.z_ground_m) and math.isfinite(self.agl_m) and self.agl_m > 0):
+            raise InvalidInputError(f"agl: must be a positive number, got {self.agl_m!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class MapSnapshot:
+    """The filtered map in map coordinates, for spots, the UI and recordings.
+
+    Attributes:
+        classes: (N, N) uint8 class ids or UNKNOWN; row r is y = origin_y + (r + 0.5) * cell_m
+            (north increases with the row), column c is x = origin_x + (c + 0.5) * cell_m.
+        origin_xy_m: world position of the corner of cell (0, 0).
+        cell_m: cell size.
+        observed: (N, N) bool, cells updated by the latest frame.
+        z_ground_m: ground height of the latest frame.
+        stamp_ns: stamp of the latest frame.
+    """
+
+    classes: npt.NDArray[np.uint8]
+    origin_xy_m: tuple[float, float]
+    cell_m: float
+    observed: npt.NDArray[np.bool_]
+    z_ground_m: float
+    stamp_ns: int
+
+    def cell_of(self, x_m: float, y_m: float) -> tuple[int, int]:
+        """(row, col) of the cell containing a world point (may be outside the map)."""
+        col = int(math.floor((x_m - self.origin_xy_m[0]) / self.cell_m))
+        row = int(math.floor((y_m - self.origin_xy_m[1]) / self.cell_m))
+        return row, col
+
+    def center_of(self, row: float, col: float) -> tuple[float, float]:
+        """World xy of a cell centre."""
+        return (
+            self.origin_xy_m[0] + (col + 0.5) * self.cell_m,
+            self.origin_xy_m[1] + (row + 0.5) * self.cell_m,
+        )
+
+
+class GroundMap:
+    """The fused semantic ground map (DESIGN step 3 and 4).
+
+    `update(obs, uav_xy_m, stamp_ns)` registers the map under the UAV, fuses one observation and
+    returns per-stage timings; `snapshot()` gives the filtered classes in map coordinates.
+    """
+
+    def __init__(self, map_cfg: MapConfig | None = None, fusion_cfg: FusionConfig | None = None):
+        self.map_cfg = map_cfg or MapConfig()
+        self.fusion_cfg = fusion_cfg or FusionConfig()
+        self.n = self.map_cfg.cells
+        self.cell_m = float(self.map_cfg.cell_m)
+        n = self.n
+        #: stored class values as of each cell's last observation, ring coordinates (C, N, N)
+        self._values = np.zeros((NUM_CLASSES, n, n), dtype=np.float32)
+        self._best = np.zeros((n, n), dtype=np.float32)
+        self._best_cls = np.zeros((n, n), dtype=np.uint8)
+        self._person = np.zeros((n, n), dtype=np.float32)
+        self._last_obs = np.zeros((n, n), dtype=np.int32)
+        self._observed = np.zeros((n, n), dtype=bool)
+        self.frame_index = 0
+        #: world cell index (i east, j north) of map cell (0, 0); None before the first update
+        self.origin_ij: tuple[int, int] | None = None
+        self.z_ground_m = 0.0
+        self.stamp_ns = 0
+
+    # -- registration -------------------------------------------------------------------------
+    def origin_for(self, x_m: float, y_m: float) -> tuple[int, int]:
+        """Whole-cell origin that centres the map under a world point."""
+        return (
+            int(math.floor(x_m / self.cell_m)) - self.n // 2,
+            int(math.floor(y_m / self.cell_m)) - self.n // 2,
+        )
+
+    def register(self, x_m: float, y_m: float) -> tuple[int, int]:
+        """Re-centre under the UAV: an exact whole-cell shift; entering cells become unknown.
+
+        Returns:
+            The shift (di, dj) in cells.
+        """
+        new = self.origin_for(x_m, y_m)
+        old = self.origin_ij
+        self.origin_ij = new
+        if old is None:
+            return (0, 0)
+        di, dj = new[0] - old[0], new[1] - old[1]
+        self._clear_entering(old[0], new[0], axis=1)
+        self._clear_entering(old[1], new[1], axis=0)
+        return (di, dj)
+
+    def _clear_entering(self, old0: int, new0: int, *, axis: int) -> None:
+        n = self.n
+        d = new0 - old0
+        if d == 0:
+            return
+        if abs(d) >= n:
+            idx = np.arange(n)
+        elif d > 0:  # cells old0+n .. new0+n-1 enter
+            idx = np.arange(old0 + n, new0 + n) % n
+        else:  # cells new0 .. old0-1 enter
+            idx = np.arange(new0, old0) % n
+        if axis == 1:
+            self._values[:, :, idx] = 0.0
+            for a in (self._best, self._person, self._observed):
+                a[:, idx] = 0
+            self._last_obs[:, idx] = self.frame_index
+        else:
+            self._values[:, idx, :] = 0.0
+            for a in (self._best, self._person, self._observed):
+                a[idx, :] = 0
+            self._last_obs[idx, :] = self.frame_index
+
+    # -- projection ---------------------------------------------------------------------------
+    def _footprint_block(self, obs: Observation) -> tuple[int, int, int, int] | None:
+        """Map-coordinate bounding box (r0, r1, c0, c1) of the footprint, clipped to the map."""
+        assert self.origin_ij is not None
+        max_range = self.map_cfg.max_range_agl_factor * obs.agl_m
+        xy = footprint_on_ground(obs.camera, obs.T_world_cam, obs.z_ground_m, max_range_m=max_range)
+        i0, j0 = self.origin_ij
+        c0 = int(math.floor(xy[:, 0].min() / self.cell_m)) - i0
+        c1 = int(math.floor(xy[:, 0].max() / self.cell_m)) - i0 + 1
+        r0 = int(math.floor(xy[:, 1].min() / self.cell_m)) - j0
+        r1 = int(math.floor(xy[:, 1].max() / self.cell_m)) - j0 + 1
+        c0, r0 = max(c0, 0), max(r0, 0)
+        c1, r1 = min(c1, self.n), min(r1, self.n)
+        if c1 <= c0 or r1 <= r0:
+            return None
+        return r0, r1, c0, c1
+
+    def project(
+        self, obs: Observation, block: tuple[int, int, int, int]
+    ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.bool_]]:
+        """`s = [K|0] T_cam_world m~` for each cell centre of the block (nearest pixel).
+
+        Returns:
+            Flat pixel index (h*w,) into the softmax and the observed mask (h, w).
+        """
+        assert self.origin_ij is not None
+        r0, r1, c0, c1 = block
+        i0, j0 = self.origin_ij
+        cam = obs.camera
+        xs = (i0 + np.arange(c0, c1) + 0.5) * self.cell_m
+        ys = (j0 + np.arange(r0, r1) + 0.5) * self.cell_m
+        T_cam_world = np.linalg.inv(obs.T_world_cam)
+        R = T_cam_world[:3, :3]
+        t = T_cam_world[:3, 3] + R[:, 2] * obs.z_ground_m
+        # camera coordinates of each cell centre, separable in x and y
+        px = R[:, 0][:, None] * xs[None, :]  # (3, w)
+        py = R[:, 1][:, None] * ys[None, :]  # (3, h)
+        pc = px[:, None, :] + py[:, :, None] + t[:, None, None]  # (3, h, w)
+        z = pc[2]
+        front = z > 1e-6
+        zs = np.where(front, z, 1.0)
+        xy = np.stack([pc[0] / zs, pc[1] / zs], axis=-1)
+        if cam.has_distortion:
+            xy = cam.distort(xy)
+        u = np.rint(xy[..., 0] * cam.fx + cam.cx)
+        v = np.rint(xy[..., 1] * cam.fy + cam.cy)
+        ok = front & (u >= 0) & (u < cam.width_px) & (v >= 0) & (v < cam.height_px)
+        max_range = self.map_cfg.max_range_agl_factor * obs.agl_m
+        cx, cy = obs.T_world_cam[0, 3], obs.T_world_cam[1, 3]
+        dx2 = (xs - cx) ** 2
+        dy2 = (ys - cy) ** 2
+        ok &= (dx2[None, :] + dy2[:, None]) <= max_range * max_range
+        ui = np.where(ok, u, 0).astype(np.intp)
+        vi = np.where(ok, v, 0).astype(np.intp)
+        return (vi * cam.width_px + ui).ravel(), ok
+
+    # -- fusion -------------------------------------------------------------------------------
+    def update(self, obs: Observation, uav_xy_m: tuple[float, float], stamp_ns: int) -> dict[str, float]:
+        """Register under the UAV and fuse one observation.
+
+        Returns:
+            Stage timings in milliseconds: register, project, fuse.
+        """
+        from time import perf_counter
+
+        t0 = perf_counter()
+        self.frame_index += 1
+        self.register(*uav_xy_m)
+        self._observed[:] = False
+        t1 = perf_counter()
+        block = self._footprint_block(obs)
+        if block is None:
+            t2 = perf_counter()
+            self.z_ground_m, self.stamp_ns = obs.z_ground_m, stamp_ns
+            return {"register": (t1 - t0) * 1e3, "project": (t2 - t1) * 1e3, "fuse": 0.0}
+        pix, ok = self.project(obs, block)
+        t2 = perf_counter()
+        self._fuse_block(obs, block, pix, ok)
+        t3 = perf_counter()
+        self.z_ground_m, self.stamp_ns = obs.z_ground_m, stamp_ns
+        return {
+            "register": (t1 - t0) * 1e3,
+            "project": (t2 - t1) * 1e3,
+            "fuse": (t3 - t2) * 1e3,
+        }
+
+    def _ring_index(self, block: tuple[int, int, int, int]) -> tuple[npt.NDArray[np.intp], ...]:
+        assert self.origin_ij is not None
+        r0, r1, c0, c1 = block
+        i0, j0 = self.origin_ij
+        rows = (j0 + np.arange(r0, r1)) % self.n
+        cols = (i0 + np.arange(c0, c1)) % self.n
+        return rows, cols
+
+    def _fuse_block(
+        self,
+        obs: Observation,
+        block: tuple[int, int, int, int],
+        pix: npt.NDArray[np.intp],
+        ok: npt.NDArray[np.bool_],
+    ) -> None:
+        fc = self.fusion_cfg
+        alpha = np.float32(fc.alpha)
+        rows, cols = self._ring_index(block)
+        obs_r, obs_c = np.nonzero(ok)
+        ring_r = rows[obs_r]
+        ring_c = cols[obs_c]
+        flat = ring_r * self.n + ring_c  # (k,) ring-flat indices of observed cells
+        k = flat.size
+        if k == 0:
+            return
+        C = NUM_CLASSES
+        values = self._values.reshape(C, -1)
+        stored = values[:, flat]  # (C, k)
+        age = (self.frame_index - self._last_obs.ravel()[flat]).astype(np.float32)
+        prior = np.maximum(stored - alpha * age[None, :], 0.0)
+        prior[PERSON] = stored[PERSON]
+        sel = pix.reshape(ok.shape)[obs_r, obs_c]
+        L = obs.probs.reshape(C, -1)[:, sel].astype(np.float32, copy=False)
+        new = self._fuse_columns(prior, L)
+        values[:, flat] = new
+        person = new[PERSON].copy()
+        new[PERSON] = -1.0
+        self._best.ravel()[flat] = new.max(axis=0)
+        self._best_cls.ravel()[flat] = new.argmax(axis=0).astype(np.uint8)
+        self._person.ravel()[flat] = person
+        self._last_obs.ravel()[flat] = self.frame_index
+        self._observed.ravel()[flat] = True
+
+    def _fuse_columns(self, prior: F32, L: F32) -> F32:
+        """`fuse_observed` with the class axis first, written for speed on (C, k) columns."""
+        fc = self.fusion_cfg
+        C = NUM_CLASSES
+        L = np.nan_to_num(L, nan=0.0, posinf=1.0, neginf=0.0, copy=True)
+        np.maximum(L, 0.0, out=L)
+        if fc.person_rule:
+            is_person = (L.argmax(axis=0) == PERSON) & (L[PERSON] > 0)
+            L[PERSON, is_person] = 1.0
+        s = prior.sum(axis=0)
+        has = s > _EPS
+        inv = np.where(has, (1.0 - fc.prior_floor) / np.maximum(s, _EPS), 0.0).astype(np.float32)
+        add = np.where(has, fc.prior_floor / C, 1.0 / C).astype(np.float32)
+        Q = prior * inv[None, :] + add[None, :]
+        LQ = L * Q
+        norm = LQ.sum(axis=0)
+        scale = np.where(norm > _EPS, (1.0 - fc.alpha) / np.maximum(norm, _EPS), 0.0).astype(
+            np.float32
+        )
+        out = LQ * scale[None, :] + np.float32(fc.alpha) * prior
+        np.clip(out, 0.0, 1.0, out=out)
+        return out
+
+    # -- read-out -----------------------------------------------------------------------------
+    def _unroll(self, ring: np.ndarray) -> np.ndarray:
+        """Ring coordinates -> map coordinates (last two axes)."""
+        if self.origin_ij is None:
+            return ring
+        i0, j0 = self.origin_ij
+        r = j0 % self.n
+        c = i0 % self.n
+        if r == 0 and c == 0:
+            return ring
+        return np.roll(ring, shift=(-r, -c), axis=(-2, -1))
+
+    def classes(self) -> npt.NDArray[np.uint8]:
+        """Filtered classes (N, N) in map coordinates, UNKNOWN below the evidence threshold."""
+        thr = np.float32(self.map_cfg.evidence_threshold)
+        age = (self.frame_index - self._last_obs).astype(np.float32)
+        eff = self._best - np.float32(self.fusion_cfg.alpha) * age
+        person_wins = (self._person >= eff) & (self._person >= thr)
+        out = np.where(eff >= thr, self._best_cls, np.uint8(UNKNOWN)).astype(np.uint8)
+        out[person_wins] = PERSON
+        return self._unroll(out)
+
+    def probabilities(self) -> F32:
+        """Effective (decayed) class values (N, N, C) in map coordinates; slow, for tests and UI."""
+        age = (self.frame_index - self._last_obs).astype(np.float32)
+        vals = np.maximum(self._values - np.float32(self.fusion_cfg.alpha) * age[None], 0.0)
+        vals[PERSON] = self._values[PERSON]
+        return np.ascontiguousarray(np.moveaxis(self._unroll(vals), 0, -1))
+
+    def snapshot(self) -> MapSnapshot:
+        """The filtered map in map coordinates."""
+        i0, j0 = self.origin_ij or (-(self.n // 2), -(self.n // 2))
+        return MapSnapshot(
+            classes=self.classes(),
+            origin_xy_m=(i0 * self.cell_m, j0 * self.cell_m),
+            cell_m=self.cell_m,
+            observed=self._unroll(self._observed),
+            z_ground_m=self.z_ground_m,
+            stamp_ns=self.stamp_ns,
+        )

@@ -1,0 +1,70 @@
+"""Ground-truth segmenter: the simulator's (or a recording's) class-id image as a softmax."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+import numpy.typing as npt
+
+from ..classes import DYNAMIC_CLASSES, NUM_CLASSES
+from ..errors import SegmentationError
+from .base import Segmentation
+
+if TYPE_CHECKING:
+    from ..pipeline import Frame
+
+__all__ = ["TruthSegmenter", "one_hot_downsample"]
+
+
+def one_hot_downsample(
+    class_ids: npt.NDArray[np.uint8], factor: int, *, conservative_dynamic: bool = True
+) -> npt.NDArray[np.float32]:
+    """Class ids (H, W) -> class fractions (C, H//f, W//f) over f x f blocks.
+
+    With `conservative_dynamic`, a block holding any pixel of a dynamic class (person first) is
+    that class with probability 1, so a person a few pixels wide never vanishes at 1/f resolution.
+    Ids outside 0..19 (e.g. 255 unlabelled) count for nothing.
+    """
+    ids = np.asarray(class_ids)
+    if ids.ndim != 2:
+        raise SegmentationError(f"truth: expected a (H, W) class-id image, got shape {ids.shape}")
+    H, W = ids.shape
+    h, w = H // factor, W // factor
+    if h == 0 or w == 0:
+        raise SegmentationError(f"truth: image {W}x{H} too small for 1/{factor}")
+    ids = ids[: h * factor, : w * factor].astype(np.int64)
+    block = (np.arange(h * factor) // factor)[:, None] * w + (np.arange(w * factor) // factor)[None, :]
+    valid = ids < NUM_CLASSES
+    key = (np.where(valid, ids, 0) * (h * w) + block)[valid]
+    counts = np.bincount(key.ravel(), minlength=NUM_CLASSES * h * w).astype(np.float32)
+    probs = counts.reshape(NUM_CLASSES, h, w) / np.float32(factor * factor)
+    if conservative_dynamic:
+        for c in reversed(DYNAMIC_CLASSES):  # person (first in the set) wins, applied last
+            hit = probs[c] > 0
+            if hit.any():
+                probs[:, hit] = 0.0
+                probs[c, hit] = 1.0
+    return probs
+
+
+class TruthSegmenter:
+    """Perfect segmentation from `frame.truth_classes`, at 1/`downsample` resolution."""
+
+    name = "truth"
+
+    def __init__(self, *, downsample: int = 4, conservative_dynamic: bool = True) -> None:
+        if downsample < 1:
+            raise SegmentationError("truth: downsample must be >= 1")
+        self.downsample = downsample
+        self.conservative_dynamic = conservative_dynamic
+
+    def segment(self, frame: Frame) -> Segmentation:
+        """One-hot class fractions of the truth image."""
+        if frame.truth_classes is None:
+            raise SegmentationError("truth: this frame carries no ground-truth segmentation")
+        probs = one_hot_downsample(
+            frame.truth_classes, self.downsample, conservative_dynamic=self.conservative_dynamic
+        )
+        cam = frame.camera.resized(probs.shape[2], probs.shape[1])
+        return Segmentation(probs, cam)

@@ -1,0 +1,297 @@
+"""Landing spots by distance transform, the landing history and the zone checks (DESIGN step 5)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from .classes import CLASS_NAMES, DYNAMIC_CLASSES, UNKNOWN
+from .errors import InvalidInputError
+from .mapping import MapSnapshot
+
+__all__ = [
+    "HistoryEntry",
+    "LandingSpot",
+    "SpotHistory",
+    "ZoneCheck",
+    "check_zone",
+    "find_candidates",
+    "safe_mask",
+    "select_spot",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class LandingSpot:
+    """A candidate landing point in the world frame.
+
+    Attributes:
+        x_m, y_m: world ENU position of the spot's cell centre.
+        clearance_m: distance from the spot to the nearest non-segment cell (or map border).
+        cls: class id of the segment (one of the safe classes).
+    """
+
+    x_m: float
+    y_m: float
+    clearance_m: float
+    cls: int
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.x_m) and math.isfinite(self.y_m)):
+            raise ValueError("LandingSpot: position must be finite")
+        if not (self.clearance_m >= 0):
+            raise ValueError("LandingSpot: clearance must be >= 0")
+
+    def distance_to(self, x_m: float, y_m: float) -> float:
+        """Horizontal distance to a world point, metres."""
+        return math.hypot(self.x_m - x_m, self.y_m - y_m)
+
+    def to_json(self) -> dict[str, float | int | str]:
+        """Plain dict for JSON outputs."""
+        return {
+            "x_m": round(self.x_m, 3),
+            "y_m": round(self.y_m, 3),
+            "clearance_m": round(self.clearance_m, 3),
+            "class": CLASS_NAMES[self.cls],
+        }
+
+
+def safe_mask(classes: npt.NDArray[np.uint8], safe_classes: Sequence[int]) -> npt.NDArray[np.bool_]:
+    """Cells whose filtered class is in the safe set (UNKNOWN is never safe)."""
+    return np.isin(classes, np.asarray(safe_classes, dtype=np.uint8))
+
+
+def _clearance_m(mask: npt.NDArray[np.bool_], cell_m: float) -> npt.NDArray[np.float32]:
+    """Distance in metres from each segment cell to the nearest cell outside it.
+
+    The map border counts as border (one ring of padding); the distance is taken to the edge of
+    the nearest outside cell, i.e. centre-to-centre minus half a cell.
+    """
+    padded = np.zeros((mask.shape[0] + 2, mask.shape[1] + 2), dtype=np.uint8)
+    padded[1:-1, 1:-1] = mask
+    dt = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
+    out = (dt - 0.5) * np.float32(cell_m)
+    np.maximum(out, 0.0, out=out)
+    out[~mask] = 0.0
+    return out
+
+
+def find_candidates(
+    snapshot: MapSnapshot,
+    *,
+    safe_classes: Sequence[int],
+    r_safe_m: float,
+) -> list[LandingSpot]:
+    """One candidate per safe segment (connected component of one class) with clearance >= r_safe.
+
+    Each candidate sits at its segment's maximum of the distance transform.
+    """
+    if r_safe_m <= 0:
+        raise InvalidInputError(f"spots: r_safe must be positive, got {r_safe_m}")
+    classes = snapshot.classes
+    out: list[LandingSpot] = []
+    for c in safe_classes:
+        mask = classes == c
+        if not mask.any():
+            continue
+        clearance = _clearance_m(mask, snapshot.cell_m)
+        good = clearance >= r_safe_m
+        if not good.any():
+            continue
+        n_labels, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+        rr, cc = np.nonzero(good)
+        lab = labels[rr, cc]
+        val = clearance[rr, cc]
+        order = np.lexsort((val, lab))  # by label, then clearance ascending
+        lab_sorted = lab[order]
+        last = np.r_[lab_sorted[1:] != lab_sorted[:-1], True]
+        for idx in order[last]:
+            x_m, y_m = snapshot.center_of(int(rr[idx]), int(cc[idx]))
+            out.append(LandingSpot(x_m, y_m, float(val[idx]), int(c)))
+    return out
+
+
+def select_spot(
+    candidates: Sequence[LandingSpot],
+    *,
+    safe_classes: Sequence[int],
+    policy: str = "clearance",
+    uav_xy_m: tuple[float, float] | None = None,
+) -> LandingSpot | None:
+    """Choose a spot: largest clearance, class rank breaking ties ("nearest": closest to the UAV)."""
+    if not candidates:
+        return None
+    rank = {int(c): i for i, c in enumerate(safe_classes)}
+    if policy == "nearest" and uav_xy_m is not None:
+        return min(candidates, key=lambda s: (s.distance_to(*uav_xy_m), rank.get(s.cls, 99)))
+    return max(candidates, key=lambda s: (round(s.clearance_m, 6), -rank.get(s.cls, 99)))
+
+
+@dataclass(frozen=True, slots=True)
+class ZoneCheck:
+    """Result of checking the landing zone (disc of r_safe) around a spot.
+
+    Attributes:
+        unsafe_cells: observed (known) cells in the zone whose class is not safe.
+        dynamic_cells: cells in the zone whose class is a dynamic obstacle.
+        unknown_cells: cells in the zone still UNKNOWN (they do not invalidate a spot).
+        in_map: False when the zone is not inside the map at all.
+    """
+
+    unsafe_cells: int
+    dynamic_cells: int
+    unknown_cells: int
+    in_map: bool
+    dynamic_class: int | None = None
+
+    @property
+    def has_dynamic(self) -> bool:
+        """A dynamic obstacle (person, animal, bicycle, vehicle, drone) is in the zone."""
+        return self.dynamic_cells > 0
+
+    @property
+    def has_unsafe(self) -> bool:
+        """Some cell in the zone is observed as unsafe (dynamic obstacles included)."""
+        return self.unsafe_cells > 0
+
+    def reason(self) -> str:
+        """A short human reason, empty when the zone is clear."""
+        if self.has_dynamic:
+            name = CLASS_NAMES[self.dynamic_class] if self.dynamic_class is not None else "obstacle"
+            return f"{name} in the landing zone ({self.dynamic_cells} cells)"
+        if self.has_unsafe:
+            return f"unsafe ground in the landing zone ({self.unsafe_cells} cells)"
+        return ""
+
+
+def check_zone(
+    snapshot: MapSnapshot,
+    x_m: float,
+    y_m: float,
+    *,
+    r_safe_m: float,
+    safe_classes: Sequence[int],
+    dynamic_classes: Sequence[int] = DYNAMIC_CLASSES,
+) -> ZoneCheck:
+    """Count unsafe, dynamic and unknown cells whose centres lie within r_safe of (x, y)."""
+    n_rows, n_cols = snapshot.classes.shape
+    cell = snapshot.cell_m
+    rad = int(math.ceil(r_safe_m / cell)) + 1
+    rc, cc = snapshot.cell_of(x_m, y_m)
+    r0, r1 = max(rc - rad, 0), min(rc + rad + 1, n_rows)
+    c0, c1 = max(cc - rad, 0), min(cc + rad + 1, n_cols)
+    if r1 <= r0 or c1 <= c0:
+        return ZoneCheck(0, 0, 0, in_map=False)
+    block = snapshot.classes[r0:r1, c0:c1]
+    ys = snapshot.origin_xy_m[1] + (np.arange(r0, r1) + 0.5) * cell - y_m
+    xs = snapshot.origin_xy_m[0] + (np.arange(c0, c1) + 0.5) * cell - x_m
+    disc = (ys[:, None] ** 2 + xs[None, :] ** 2) <= r_safe_m * r_safe_m
+    vals = block[disc]
+    known = vals != UNKNOWN
+    dyn = np.isin(vals, np.asarray(dynamic_classes, dtype=np.uint8))
+    unsafe = known & ~np.isin(vals, np.asarray(safe_classes, dtype=np.uint8))
+    dyn_cls = None
+    if dyn.any():
+        ids, counts = np.unique(vals[dyn], return_counts=True)
+        dyn_cls = int(ids[np.argmax(counts)])
+    return ZoneCheck(
+        unsafe_cells=int(unsafe.sum()),
+        dynamic_cells=int(dyn.sum()),
+        unknown_cells=int((~known).sum()),
+        in_map=True,
+        dynamic_class=dyn_cls,
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class HistoryEntry:
+    """A spot seen at least once, in world coordinates, for rerouting."""
+
+    spot: LandingSpot
+    first_seen_ns: int
+    last_seen_ns: int
+    sightings: int = 1
+    rejected_until_ns: int = 0
+    reject_reason: str = ""
+
+    def available(self, stamp_ns: int) -> bool:
+        """Not currently rejected."""
+        return stamp_ns >= self.rejected_until_ns
+
+
+class SpotHistory:
+    """Every candidate seen, merged within `merge_radius_m` (r_safe), in world coordinates."""
+
+    def __init__(self, *, merge_radius_m: float) -> None:
+        self.merge_radius_m = merge_radius_m
+        self._entries: list[HistoryEntry] = []
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    @property
+    def entries(self) -> tuple[HistoryEntry, ...]:
+        """All entries, oldest first."""
+        return tuple(self._entries)
+
+    def _nearest(self, x_m: float, y_m: float) -> int | None:
+        best, best_d = None, self.merge_radius_m
+        for i, e in enumerate(self._entries):
+            d = e.spot.distance_to(x_m, y_m)
+            if d <= best_d:
+                best, best_d = i, d
+        return best
+
+    def add(self, candidates: Sequence[LandingSpot], stamp_ns: int) -> None:
+        """Merge candidates: a sighting within the merge radius updates the entry to the latest."""
+        for s in candidates:
+            i = self._nearest(s.x_m, s.y_m)
+            if i is None:
+                self._entries.append(HistoryEntry(s, stamp_ns, stamp_ns))
+            else:
+                e = self._entries[i]
+                self._entries[i] = replace(
+                    e, spot=s, last_seen_ns=stamp_ns, sightings=e.sightings + 1
+                )
+
+    def reject(self, x_m: float, y_m: float, stamp_ns: int, *, until_ns: int, reason: str) -> None:
+        """Mark the entry near a point rejected until `until_ns` (e.g. after an abort there)."""
+        i = self._nearest(x_m, y_m)
+        if i is None:
+            s = LandingSpot(x_m, y_m, 0.0, 0)
+            self._entries.append(HistoryEntry(s, stamp_ns, stamp_ns, 0, until_ns, reason))
+        else:
+            self._entries[i] = replace(
+                self._entries[i], rejected_until_ns=until_ns, reject_reason=reason
+            )
+
+    def is_rejected(self, x_m: float, y_m: float, stamp_ns: int) -> bool:
+        """True when the point is within the merge radius of a currently rejected entry."""
+        return any(
+            not e.available(stamp_ns) and e.spot.distance_to(x_m, y_m) <= self.merge_radius_m
+            for e in self._entries
+        )
+
+    def best(
+        self,
+        stamp_ns: int,
+        *,
+        safe_classes: Sequence[int],
+        near_xy_m: tuple[float, float] | None = None,
+    ) -> LandingSpot | None:
+        """The best available spot: largest clearance; ties broken by distance to `near_xy_m`."""
+        rank = {int(c): i for i, c in enumerate(safe_classes)}
+        avail = [e.spot for e in self._entries if e.available(stamp_ns) and e.sightings > 0]
+        if not avail:
+            return None
+
+        def key(s: LandingSpot) -> tuple[float, int, float]:
+            d = s.distance_to(*near_xy_m) if near_xy_m is not None else 0.0
+            return (round(s.clearance_m, 6), -rank.get(s.cls, 99), -d)
+
+        return max(avail, key=key)
