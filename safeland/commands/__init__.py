@@ -9,4 +9,5 @@ from __future__ import annotations
 COMMAND_MODULES: tuple[str, ...] = (
     "safeland.commands.config_cmd",
     "safeland.commands.bench_cmd",
+    "safeland.commands.demo_cmd",
 )

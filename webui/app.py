@@ -1,0 +1,326 @@
+"""The ground-station page: one viser server, scene layers, panels, controls and a draw thread.
+
+Threads: the session (or replay) thread runs the pipeline; the draw thread here waits for the
+latest snapshot and redraws; viser's callback pool runs the callbacks, which only enqueue.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import socket
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import viser
+
+from safeland.errors import ConfigError
+
+from .gate import OperatorGate
+from .operator_cmds import Abort, ClearOverride, Pause, Resume, SelectSpot
+from .panels import Panels
+from .scene import SceneLayers
+from .session import DemoSettings, NewLanding, OperatorRequest, SnapshotSource, UnlockEvent
+
+__all__ = ["GroundStation", "check_bind_host", "is_loopback"]
+
+
+def is_loopback(host: str) -> bool:
+    """True for 127.0.0.0/8, ::1 and names that resolve only to loopback addresses."""
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        pass
+    try:
+        infos = socket.getaddrinfo(host, None)
+    except OSError:
+        return False
+    addrs = {i[4][0] for i in infos}
+    return bool(addrs) and all(ipaddress.ip_address(a.split("%")[0]).is_loopback for a in addrs)
+
+
+def check_bind_host(host: str, pin: str) -> None:
+    """Refuse to serve operator controls beyond this machine without a PIN.
+
+    Raises:
+        ConfigError: a non-loopback host and no operator PIN.
+    """
+    if not is_loopback(host) and not pin:
+        raise ConfigError(
+            f"--host {host} is not a loopback address: set --operator-pin PIN "
+            "(or SAFELAND_OPERATOR_PIN) before serving the page beyond this machine"
+        )
+
+
+class _ClientControls:
+    """The operator controls of one browser: a PIN box and Unlock, then the commands."""
+
+    def __init__(self, station: GroundStation, client: viser.ClientHandle) -> None:
+        self.station = station
+        self.client = client
+        self.client_id = client.client_id
+        self.handles: list[Any] = []
+        self.pick_armed = False
+        self.pick_button: Any = None
+        self.status: Any = None
+        self._build_locked()
+
+    def _clear(self) -> None:
+        for h in self.handles:
+            h.remove()
+        self.handles.clear()
+
+    def _build_locked(self) -> None:
+        gui = self.client.gui
+        with self.station.operator_folder:
+            if not self.station.gate.enabled:
+                self.handles.append(gui.add_markdown("Operator control is off (no PIN)."))
+                return
+            pin = gui.add_text("Operator PIN", initial_value="")
+            unlock = gui.add_button("Unlock", icon=viser.Icon.LOCK_OPEN)
+            self.status = gui.add_markdown("Locked: enter the operator PIN.")
+            self.handles += [pin, unlock, self.status]
+
+        @unlock.on_click
+        def _(event: viser.GuiEvent) -> None:
+            if event.client_id != self.client_id:
+                return
+            result = self.station.gate.try_unlock(event.client_id, pin.value)
+            self.station.source.commands.put(UnlockEvent(event.client_id, result.ok, result.reason))
+            if result.ok:
+                self._build_unlocked()
+            else:
+                pin.value = ""
+                if self.status is not None:
+                    self.status.content = f"Locked: {result.reason}."
+
+    def _build_unlocked(self) -> None:
+        self._clear()
+        gui = self.client.gui
+        with self.station.operator_folder:
+            self.status = gui.add_markdown(f"Unlocked (client {self.client_id}).")
+            abort = gui.add_button("Abort", color="red", icon=viser.Icon.ARROW_BIG_UP_LINES)
+            pause = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE)
+            resume = gui.add_button("Resume", icon=viser.Icon.PLAYER_PLAY)
+            self.pick_button = gui.add_button("Pick spot on map", icon=viser.Icon.POINTER)
+            clear = gui.add_button("Clear override", icon=viser.Icon.X)
+            self.handles += [self.status, abort, pause, resume, self.pick_button, clear]
+
+        def send(make: Callable[[int], Any]) -> Callable[[viser.GuiEvent], None]:
+            def cb(event: viser.GuiEvent) -> None:
+                if event.client_id != self.client_id:
+                    return
+                self.station.source.commands.put(
+                    OperatorRequest(event.client_id, make(event.client_id))
+                )
+
+            return cb
+
+        abort.on_click(send(lambda cid: Abort(client_id=cid, stamp_ns=0)))
+        pause.on_click(send(lambda cid: Pause(client_id=cid, stamp_ns=0)))
+        resume.on_click(send(lambda cid: Resume(client_id=cid, stamp_ns=0)))
+        clear.on_click(send(lambda cid: ClearOverride(client_id=cid, stamp_ns=0)))
+
+        @self.pick_button.on_click
+        def _(event: viser.GuiEvent) -> None:
+            if event.client_id != self.client_id:
+                return
+            self.pick_armed = not self.pick_armed
+            self.pick_button.label = "Click the map…" if self.pick_armed else "Pick spot on map"
+
+
+class GroundStation:
+    """The page: viser server, scene, panels, per-client operator controls, the draw thread.
+
+    Args:
+        source: the session (demo, live) or replay the page draws and sends requests to.
+        gate: the operator PIN gate (the same one the session checks).
+        host, port: where to serve (port 0 picks a free port).
+        title: shown at the top of the panel.
+        demo_choices: segmenters and scenes offered by the demo controls (demo only).
+        max_draw_hz: upper bound of the redraw rate.
+    """
+
+    def __init__(
+        self,
+        source: SnapshotSource,
+        gate: OperatorGate,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        title: str = "demo",
+        demo_choices: dict[str, tuple[str, ...]] | None = None,
+        max_draw_hz: float = 20.0,
+        extra_controls: Callable[[viser.ViserServer], Any] | None = None,
+    ) -> None:
+        self.source = source
+        self.gate = gate
+        self.server = viser.ViserServer(host=host, port=port, label="SafeLand", verbose=False)
+        self.server.gui.configure_theme(control_width="large", dark_mode=False)
+        self.layers = SceneLayers(self.server)
+        self.panels = Panels(self.server, title=title)
+        self._clients: dict[int, _ClientControls] = {}
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._draw_thread: threading.Thread | None = None
+        self.min_draw_period_s = 1.0 / max_draw_hz
+        self.draw_count = 0
+        self.draw_wall_s: list[float] = []
+        self._draw_hz = 0.0
+        self.extra = extra_controls(self.server) if extra_controls is not None else None
+        with self.server.gui.add_folder("View", expand_by_default=False):
+            people = self.server.gui.add_checkbox("Show people (truth)", initial_value=True)
+
+        @people.on_update
+        def _(_: viser.GuiEvent) -> None:
+            self.layers.show_people = bool(people.value)
+
+        if source.mode == "demo" and demo_choices is not None:
+            self._demo_controls(demo_choices)
+        self.operator_folder = self.server.gui.add_folder("Operator", expand_by_default=True)
+        self.server.on_client_connect(self._on_connect)
+        self.server.on_client_disconnect(self._on_disconnect)
+        self.server.scene.on_click()(self._on_scene_click)
+        self.server.initial_camera.position = (-25.0, -35.0, 45.0)
+        self.server.initial_camera.look_at = (0.0, 5.0, 0.0)
+        self.server.initial_camera.up = (0.0, 0.0, 1.0)
+
+    # -- controls -----------------------------------------------------------------------------
+    def _demo_controls(self, choices: dict[str, tuple[str, ...]]) -> None:
+        gui = self.server.gui
+        s0: DemoSettings = getattr(self.source, "settings", DemoSettings())
+        with gui.add_folder("Demo", expand_by_default=True):
+            seg = gui.add_dropdown(
+                "Segmenter",
+                choices["segmenter"],
+                initial_value=s0.segmenter
+                if s0.segmenter in choices["segmenter"]
+                else choices["segmenter"][0],
+            )
+            scene = gui.add_dropdown(
+                "Scene",
+                choices["scene"],
+                initial_value=s0.scene if s0.scene in choices["scene"] else choices["scene"][0],
+            )
+            people = gui.add_slider("People", min=0, max=10, step=1, initial_value=s0.people)
+            seed = gui.add_number("Seed", initial_value=s0.seed, min=0, max=2**31 - 1, step=1)
+            new = gui.add_button("New landing", icon=viser.Icon.PLANE_DEPARTURE)
+
+        @new.on_click
+        def _(event: viser.GuiEvent) -> None:
+            settings = DemoSettings(
+                seed=int(seed.value),
+                scene=str(scene.value),
+                people=int(people.value),
+                segmenter=str(seg.value),
+            )
+            self.panels.reset_series()
+            self.source.commands.put(NewLanding(settings, client_id=event.client_id))
+
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        controls = _ClientControls(self, client)
+        with self._lock:
+            self._clients[client.client_id] = controls
+
+    def _on_disconnect(self, client: viser.ClientHandle) -> None:
+        with self._lock:
+            self._clients.pop(client.client_id, None)
+        self.gate.forget(client.client_id)
+
+    def _on_scene_click(self, event: viser.SceneClickEvent) -> None:
+        with self._lock:
+            controls = self._clients.get(event.client_id)
+        unlocked = self.gate.is_unlocked(event.client_id)
+        if unlocked and (controls is None or not controls.pick_armed):
+            return  # an operator orbiting the view, not picking
+        snap = self.source.latest()
+        z = 0.0 if snap is None else snap.z_ground_m
+        xy = self.layers.ground_point(event.ray_origin, event.ray_direction, z)
+        if xy is None:
+            return
+        if controls is not None and unlocked:
+            controls.pick_armed = False
+            if controls.pick_button is not None:
+                controls.pick_button.label = "Pick spot on map"
+        # the session refuses (and logs) a click from a client that has not unlocked
+        self.source.commands.put(
+            OperatorRequest(
+                event.client_id,
+                SelectSpot(x_m=xy[0], y_m=xy[1], client_id=event.client_id, stamp_ns=0),
+            )
+        )
+
+    # -- drawing ------------------------------------------------------------------------------
+    @property
+    def port(self) -> int:
+        """The port actually bound."""
+        return int(self.server.get_port())
+
+    @property
+    def url(self) -> str:
+        """http URL of the page."""
+        host = self.server.get_host()
+        if host in ("0.0.0.0", "::", ""):
+            host = "127.0.0.1"
+        return f"http://{host}:{self.port}/"
+
+    def client_ids(self) -> list[int]:
+        """Connected browsers."""
+        with self._lock:
+            return list(self._clients)
+
+    def start(self) -> None:
+        """Start the draw thread."""
+        self._draw_thread = threading.Thread(
+            target=self._draw_loop, name="safeland-draw", daemon=True
+        )
+        self._draw_thread.start()
+
+    def stop(self) -> None:
+        """Stop drawing and the server."""
+        self._stop.set()
+        if self._draw_thread is not None:
+            self._draw_thread.join(timeout=5.0)
+        self.server.stop()
+
+    def _draw_loop(self) -> None:
+        last_seq = -1
+        last_heavy = 0.0
+        last_draw = 0.0
+        while not self._stop.is_set():
+            snap = self.source.wait_new(last_seq, 0.25)
+            if snap is None or snap.seq == last_seq:
+                continue
+            now = time.perf_counter()
+            if now - last_draw < self.min_draw_period_s:
+                self._stop.wait(self.min_draw_period_s - (now - last_draw))
+                continue
+            heavy = now - last_heavy >= 0.2
+            if heavy:
+                last_heavy = now
+            t0 = time.perf_counter()
+            try:
+                with self.server.atomic():
+                    self.layers.draw(snap, heavy=heavy)
+                    self.panels.draw(
+                        snap, heavy=heavy, draw_hz=self._draw_hz, clients=len(self._clients)
+                    )
+                    if self.extra is not None and hasattr(self.extra, "draw"):
+                        self.extra.draw(snap)
+            except Exception as err:  # the UI never takes the flight loop down with it
+                print(f"safeland: draw error: {err!r}")
+            dt = time.perf_counter() - t0
+            self.draw_wall_s.append(dt)
+            if len(self.draw_wall_s) > 2000:
+                del self.draw_wall_s[:1000]
+            if last_draw:
+                period = now - last_draw
+                self._draw_hz = (
+                    1.0 / period
+                    if not self._draw_hz
+                    else (0.9 * self._draw_hz + 0.1 / max(period, 1e-6))
+                )
+            last_draw = now
+            last_seq = snap.seq
+            self.draw_count += 1

@@ -1,0 +1,145 @@
+"""`safeland demo`: the closed-loop simulator in the browser; also the test harness's builder."""
+
+from __future__ import annotations
+
+import sys
+import threading
+import webbrowser
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from safeland.config import SafelandConfig
+
+from .app import GroundStation, check_bind_host
+from .gate import OperatorGate, generate_pin
+from .session import DemoSettings, Loop, Session
+
+__all__ = ["DemoApp", "build_demo", "demo_choices", "loop_factory", "serve_forever"]
+
+
+def demo_choices() -> dict[str, tuple[str, ...]]:
+    """Segmenters and scenes the demo offers (what this installation can run)."""
+    segs = ["truth", "noisy"]
+    try:
+        from safeland.segmentation import make_segmenter  # noqa: F401
+
+        segs.insert(0, "model")
+    except ImportError:
+        pass
+    scenes: tuple[str, ...] = ("park", "suburb")
+    try:
+        from safeland.sim import world as sim_world
+
+        names = getattr(sim_world, "SCENES", None)
+        if names:
+            scenes = tuple(names)
+    except ImportError:
+        pass
+    return {"segmenter": tuple(segs), "scene": scenes}
+
+
+def loop_factory(
+    config: SafelandConfig, *, perception_hz: float = 10.0, sink: Any = None
+) -> Callable[[DemoSettings], Loop]:
+    """Builds the closed loop for a demo landing: the simulator's ClosedLoop when installed."""
+    try:
+        from safeland.sim.trial import ClosedLoop
+    except ImportError:
+        ClosedLoop = None
+
+    def make(s: DemoSettings) -> Loop:
+        if ClosedLoop is not None:
+            return ClosedLoop(  # type: ignore[no-any-return]
+                config,
+                seed=s.seed,
+                scene=s.scene,
+                people=s.people,
+                segmenter=s.segmenter,
+                perception_hz=perception_hz,
+                sink=sink,
+            )
+        from .standin import StandInLoop
+
+        return StandInLoop(
+            config, seed=s.seed, scene=s.scene, people=s.people, perception_hz=perception_hz
+        )
+
+    return make
+
+
+@dataclass
+class DemoApp:
+    """A running demo: the session thread and the page."""
+
+    session: Session
+    station: GroundStation
+    pin: str
+
+    def stop(self) -> None:
+        """Stop the page, then the session (closing its recorder)."""
+        self.station.stop()
+        self.session.stop()
+
+
+def build_demo(
+    *,
+    config: SafelandConfig | None = None,
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    settings: DemoSettings | None = None,
+    pin: str = "",
+    recorder: Any = None,
+    perception_hz: float = 10.0,
+) -> DemoApp:
+    """Start a demo session and its page (both threads running); `pin=""` disables operators."""
+    check_bind_host(host, pin)
+    cfg = config or SafelandConfig()
+    gate = OperatorGate(pin)
+    session = Session(
+        loop_factory(cfg, perception_hz=perception_hz, sink=recorder),
+        settings or DemoSettings(),
+        config=cfg,
+        gate=gate,
+        perception_hz=perception_hz,
+        recorder=recorder,
+        mode="demo",
+    )
+    station = GroundStation(
+        session, gate, host=host, port=port, title="closed-loop demo", demo_choices=demo_choices()
+    )
+    session.start()
+    station.start()
+    return DemoApp(session, station, pin)
+
+
+def serve_forever(app: DemoApp, *, open_browser: bool, announce: str = "") -> int:
+    """Print the URL, optionally open a browser, and run until Ctrl-C."""
+    url = app.station.url
+    print(f"safeland: page at {url}", file=sys.stderr)
+    if announce:
+        print(announce, file=sys.stderr)
+    if open_browser:
+        threading.Thread(target=webbrowser.open, args=(url,), daemon=True).start()
+    stop = threading.Event()
+    try:
+        while not stop.wait(0.5):
+            pass
+    except KeyboardInterrupt:
+        print("safeland: stopping", file=sys.stderr)
+    finally:
+        app.stop()
+    return 0
+
+
+def pin_from(arg: str | None, env: dict[str, str]) -> tuple[str, bool]:
+    """The operator PIN from the flag or SAFELAND_OPERATOR_PIN; generates one when neither.
+
+    Returns:
+        (pin, generated).
+    """
+    if arg:
+        return arg, False
+    if env.get("SAFELAND_OPERATOR_PIN"):
+        return env["SAFELAND_OPERATOR_PIN"], False
+    return generate_pin(), True

@@ -1,0 +1,460 @@
+"""The session: owns source, pipeline, vehicle and recorder, and runs them in its own thread.
+
+The page never touches the pipeline. Its callbacks put requests into `Session.commands` (one
+queue); the session thread drains the queue between frames, steps the loop at the perception
+rate and publishes an immutable `Snapshot`. Drawing waits on `wait_new()` and always takes the
+latest snapshot, so a slow page skips snapshots and never slows the pipeline.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import queue
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any, Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from safeland.config import SafelandConfig
+from safeland.decision import Decision, Event, Phase
+from safeland.errors import SafelandError
+from safeland.pipeline import Frame
+
+from .gate import OperatorGate
+from .operator_cmds import OperatorCommand
+from .snapshot import LogLine, Snapshot
+
+__all__ = [
+    "DemoSettings",
+    "Loop",
+    "NewLanding",
+    "OperatorRequest",
+    "Session",
+    "SnapshotSource",
+    "Tick",
+    "UnlockEvent",
+    "snapshot_from_tick",
+]
+
+#: event kinds that count as a safety intervention (response latency, interventions table)
+INTERVENTION_KINDS = ("pause", "abort", "reroute")
+
+
+class Tick(Protocol):
+    """What one loop step yields (ClosedLoop's SimTick, the stand-in's tick)."""
+
+    @property
+    def frame(self) -> Frame: ...
+    @property
+    def decision(self) -> Decision: ...
+    @property
+    def t_s(self) -> float: ...
+
+
+class Loop(Protocol):
+    """A closed loop the session steps: `safeland.sim.trial.ClosedLoop` or the stand-in."""
+
+    done: bool
+
+    def step(self) -> Any: ...
+    def submit(self, cmd: Any) -> None: ...
+
+
+class Recorder(Protocol):
+    """The part of `safeland.io.recorder.Recorder` the session uses."""
+
+    def write_operator_command(self, *args: Any, **kwargs: Any) -> None: ...
+    def close(self) -> None: ...
+
+
+class SnapshotSource(Protocol):
+    """What the page draws from: a session (demo, live) or a replay."""
+
+    mode: str
+    commands: queue.Queue[Any]
+
+    def latest(self) -> Snapshot | None: ...
+    def wait_new(self, after_seq: int, timeout_s: float) -> Snapshot | None: ...
+
+
+@dataclass(frozen=True, slots=True)
+class DemoSettings:
+    """What a new demo landing is made of."""
+
+    seed: int = 0
+    scene: str = "park"
+    people: int = 3
+    segmenter: str = "truth"
+
+
+@dataclass(frozen=True, slots=True)
+class NewLanding:
+    """Request: start a new landing with these settings."""
+
+    settings: DemoSettings
+    client_id: int = -1
+
+
+@dataclass(frozen=True, slots=True)
+class OperatorRequest:
+    """Request from a browser client; the session checks the client against the gate."""
+
+    client_id: int
+    command: OperatorCommand
+
+
+@dataclass(frozen=True, slots=True)
+class UnlockEvent:
+    """Request: log an unlock attempt (the gate already decided)."""
+
+    client_id: int
+    ok: bool
+    reason: str
+
+
+class _IntrusionClock:
+    """Ground-truth response latency: person enters the selected zone -> intervention."""
+
+    def __init__(self, r_safe_m: float) -> None:
+        self.r_safe_m = r_safe_m
+        self.entry_t_s: float | None = None
+        self.inside = False
+
+    def update(
+        self, t_s: float, decision: Decision, people_xy_m: npt.NDArray[np.float64] | None
+    ) -> float | None:
+        """Returns a latency (ms) when this tick's events answer a pending intrusion."""
+        sel = decision.selected
+        inside = False
+        if sel is not None and people_xy_m is not None and len(people_xy_m):
+            d = np.hypot(people_xy_m[:, 0] - sel.x_m, people_xy_m[:, 1] - sel.y_m)
+            inside = bool(d.min() <= self.r_safe_m)
+        if inside and not self.inside and self.entry_t_s is None:
+            self.entry_t_s = t_s
+        self.inside = inside
+        if self.entry_t_s is not None and any(
+            e.kind in INTERVENTION_KINDS for e in decision.events
+        ):
+            lat = (t_s - self.entry_t_s) * 1e3
+            self.entry_t_s = None
+            return lat
+        return None
+
+
+class _RateMeter:
+    """Rate from the intervals between calls (exponential moving average)."""
+
+    def __init__(self) -> None:
+        self._last: float | None = None
+        self._dt: float | None = None
+
+    def tick(self) -> float:
+        now = time.perf_counter()
+        if self._last is not None:
+            dt = now - self._last
+            self._dt = dt if self._dt is None else 0.9 * self._dt + 0.1 * dt
+        self._last = now
+        return 1.0 / self._dt if self._dt else 0.0
+
+
+def snapshot_from_tick(
+    tick: Any,
+    *,
+    seq: int,
+    mode: str,
+    trajectory: npt.NDArray[np.float64],
+    log: tuple[LogLine, ...],
+    interventions: tuple[tuple[float, str, str, float | None], ...],
+    latencies_ms: tuple[float, ...],
+    rates_hz: dict[str, float],
+    r_safe_m: float,
+    done: bool = False,
+    outcome: str | None = None,
+    extra: dict[str, Any] | None = None,
+) -> Snapshot:
+    """Build the page's snapshot of one tick (copies what the loop may still mutate)."""
+    frame: Frame = tick.frame
+    d: Decision = tick.decision
+    snap = d.snapshot
+    image_rgb = None
+    if frame.image is not None:
+        image_rgb = np.ascontiguousarray(np.asarray(frame.image)[:, :, ::-1])
+    people = getattr(tick, "people_xy_m", None)
+    if people is None:
+        people = frame.people_xy_m
+    T_world_body = np.array(frame.T_world_body, dtype=np.float64)
+    return Snapshot(
+        seq=seq,
+        mode=mode,
+        wall_ns=time.time_ns(),
+        t_s=float(tick.t_s),
+        stamp_ns=d.stamp_ns,
+        phase=d.phase,
+        tree_status=d.tree_status,
+        map_classes=None if snap is None else snap.classes.copy(),
+        map_origin_xy_m=(0.0, 0.0) if snap is None else snap.origin_xy_m,
+        map_cell_m=0.25 if snap is None else snap.cell_m,
+        z_ground_m=(float(T_world_body[2, 3]) - frame.agl_m) if snap is None else snap.z_ground_m,
+        candidates=d.candidates,
+        selected=d.selected,
+        history=d.history,
+        T_world_body=T_world_body,
+        T_world_cam=np.array(frame.T_world_cam, dtype=np.float64),
+        camera=frame.camera,
+        image_rgb=image_rgb,
+        seg_classes=None if d.seg_classes is None else d.seg_classes.copy(),
+        trajectory_xyz_m=trajectory,
+        command=d.command,
+        people_xy_m=None if people is None else np.array(people, dtype=np.float64),
+        events=d.events,
+        log=log,
+        interventions=interventions,
+        latencies_ms=latencies_ms,
+        timings_ms=dict(d.timings_ms),
+        rates_hz=rates_hz,
+        r_safe_m=r_safe_m,
+        done=done,
+        outcome=outcome,
+        extra=extra or {},
+    )
+
+
+def _event_text(e: Event) -> str:
+    return f"{e.kind}: {e.reason}" if e.reason else e.kind
+
+
+class Session:
+    """Runs one closed loop (demo or live) in its own thread at the perception rate.
+
+    Args:
+        make_loop: builds a loop for a set of demo settings.
+        settings: the first landing's settings.
+        config: the effective configuration (r_safe for the rings).
+        gate: the operator PIN gate; every operator request is checked against it here.
+        perception_hz: frames per second of wall-clock time.
+        recorder_factory: called per landing, returns a recorder (or None); operator commands
+            and refusals are written to it.
+        mode: "demo" or "live".
+    """
+
+    def __init__(
+        self,
+        make_loop: Callable[[DemoSettings], Loop],
+        settings: DemoSettings,
+        *,
+        config: SafelandConfig,
+        gate: OperatorGate,
+        perception_hz: float = 10.0,
+        recorder: Any = None,
+        mode: str = "demo",
+        log_size: int = 200,
+        trajectory_size: int = 600,
+    ) -> None:
+        if not (math.isfinite(perception_hz) and perception_hz > 0):
+            raise ValueError("perception_hz must be positive")
+        self.mode = mode
+        self.config = config
+        self.gate = gate
+        self.settings = settings
+        self.period_s = 1.0 / perception_hz
+        self.recorder = recorder
+        self.commands: queue.Queue[Any] = queue.Queue()
+        self._make_loop = make_loop
+        self._loop: Loop | None = None
+        self._cond = threading.Condition()
+        self._latest: Snapshot | None = None
+        self._seq = 0
+        self._log: deque[LogLine] = deque(maxlen=log_size)
+        self._traj: deque[tuple[float, float, float]] = deque(maxlen=trajectory_size)
+        self._interventions: deque[tuple[float, str, str, float | None]] = deque(maxlen=50)
+        self._latencies: deque[float] = deque(maxlen=200)
+        self._clock = _IntrusionClock(config.spots.r_safe_m)
+        self._rate = _RateMeter()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._t_s = 0.0
+        self._error: str | None = None
+        self.operator_log: list[LogLine] = []
+        #: wall-clock duration of each loop step, seconds (for the pipeline-rate figure)
+        self.step_wall_s: deque[float] = deque(maxlen=2000)
+        self.step_times: deque[float] = deque(maxlen=2000)
+
+    # -- lifecycle ----------------------------------------------------------------------------
+    def start(self) -> None:
+        """Build the first loop and start the session thread."""
+        self._loop = self._make_loop(self.settings)
+        self._thread = threading.Thread(target=self._run, name="safeland-session", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Stop the thread and close the recorder."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+        if self.recorder is not None:
+            with contextlib.suppress(Exception):
+                self.recorder.close()
+
+    # -- what the page reads ------------------------------------------------------------------
+    def latest(self) -> Snapshot | None:
+        """The latest snapshot (None before the first frame)."""
+        with self._cond:
+            return self._latest
+
+    def wait_new(self, after_seq: int, timeout_s: float) -> Snapshot | None:
+        """Block until a snapshot newer than `after_seq` exists (or timeout); return the latest."""
+        with self._cond:
+            self._cond.wait_for(
+                lambda: self._latest is not None and self._latest.seq != after_seq, timeout_s
+            )
+            return self._latest
+
+    @property
+    def loop(self) -> Loop | None:
+        """The current loop (for tests and the live wiring; the page must not mutate it)."""
+        return self._loop
+
+    # -- the thread ---------------------------------------------------------------------------
+    def _log_line(self, kind: str, text: str, **data: Any) -> LogLine:
+        line = LogLine(time.time_ns(), self._t_s, kind, text, dict(data))
+        self._log.append(line)
+        return line
+
+    def _handle(self, req: Any) -> None:
+        if isinstance(req, OperatorRequest):
+            cmd = req.command
+            name = type(cmd).__name__
+            if not self.gate.is_unlocked(req.client_id):
+                line = self._log_line(
+                    "refused",
+                    f"refused {name} from client {req.client_id}: not unlocked",
+                    client=req.client_id,
+                    command=name,
+                )
+                self.operator_log.append(line)
+                self._record_operator(req.client_id, cmd, accepted=False)
+                return
+            if self._loop is None or self._loop.done:
+                return
+            stamp_ns = int(round(self._t_s * 1e9))
+            with contextlib.suppress(TypeError, ValueError):
+                cmd = replace(cmd, stamp_ns=stamp_ns)  # type: ignore[type-var]
+            self._loop.submit(cmd)
+            text = f"operator {name} from client {req.client_id}"
+            if hasattr(cmd, "x_m"):
+                text += f" at ({cmd.x_m:.1f}, {cmd.y_m:.1f}) m"
+            line = self._log_line("operator", text, client=req.client_id, command=name)
+            self.operator_log.append(line)
+            self._record_operator(req.client_id, cmd, accepted=True)
+        elif isinstance(req, UnlockEvent):
+            kind = "unlock" if req.ok else "unlock_failed"
+            line = self._log_line(
+                kind, f"client {req.client_id}: {req.reason}", client=req.client_id
+            )
+            self.operator_log.append(line)
+        elif isinstance(req, NewLanding):
+            self.settings = req.settings
+            self._new_landing()
+
+    def _record_operator(self, client_id: int, cmd: Any, *, accepted: bool) -> None:
+        rec = self.recorder
+        if rec is None:
+            return
+        try:
+            rec.write_operator_command(
+                cmd, client_id=client_id, accepted=accepted, stamp_ns=int(round(self._t_s * 1e9))
+            )
+        except SafelandError as err:
+            self._log_line("error", f"recorder: {err}")
+
+    def _new_landing(self) -> None:
+        try:
+            self._loop = self._make_loop(self.settings)
+        except SafelandError as err:
+            self._log_line("error", f"new landing: {err}")
+            return
+        self._traj.clear()
+        self._interventions.clear()
+        self._clock = _IntrusionClock(self.config.spots.r_safe_m)
+        self._error = None
+        s = self.settings
+        self._log_line(
+            "new_landing",
+            f"new landing: seed {s.seed}, scene {s.scene}, {s.people} people, {s.segmenter}",
+        )
+
+    def _run(self) -> None:
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            while True:
+                try:
+                    req = self.commands.get_nowait()
+                except queue.Empty:
+                    break
+                self._handle(req)
+            loop = self._loop
+            if loop is not None and not loop.done and self._error is None:
+                t0 = time.perf_counter()
+                try:
+                    tick = loop.step()
+                except SafelandError as err:
+                    self._error = str(err)
+                    self._log_line("error", f"loop stopped: {err}")
+                else:
+                    self.step_wall_s.append(time.perf_counter() - t0)
+                    self.step_times.append(time.monotonic())
+                    self._publish(tick, loop)
+            next_t += self.period_s
+            delay = next_t - time.monotonic()
+            if delay < -self.period_s:  # fell behind: do not burst to catch up
+                next_t = time.monotonic()
+                delay = 0.0
+            self._stop.wait(max(0.0, delay))
+
+    def _publish(self, tick: Any, loop: Loop) -> None:
+        self._t_s = float(tick.t_s)
+        d: Decision = tick.decision
+        x, y, z = tick.frame.xyz_m
+        self._traj.append((x, y, z))
+        people = getattr(tick, "people_xy_m", None)
+        lat = self._clock.update(self._t_s, d, people)
+        if lat is not None:
+            self._latencies.append(lat)
+        for e in d.events:
+            self._log_line(e.kind, _event_text(e), **{k: v for k, v in e.data.items()})
+            if e.kind in INTERVENTION_KINDS:
+                self._interventions.append(
+                    (self._t_s, e.kind, e.reason, lat if lat is not None else None)
+                )
+        if loop.done:
+            self._log_line("done", f"flight over: {getattr(loop, 'outcome', None)}")
+        self._seq += 1
+        snap = snapshot_from_tick(
+            tick,
+            seq=self._seq,
+            mode=self.mode,
+            trajectory=np.array(self._traj, dtype=np.float64),
+            log=tuple(self._log),
+            interventions=tuple(self._interventions),
+            latencies_ms=tuple(self._latencies),
+            rates_hz={"pipeline": self._rate.tick()},
+            r_safe_m=self.config.spots.r_safe_m,
+            done=bool(loop.done),
+            outcome=getattr(loop, "outcome", None),
+            extra={"settings": self.settings, "error": self._error},
+        )
+        with self._cond:
+            self._latest = snap
+            self._cond.notify_all()
+
+    # -- helpers for the page -----------------------------------------------------------------
+    def phase(self) -> Phase | None:
+        """The latest phase (None before the first frame)."""
+        s = self.latest()
+        return None if s is None else s.phase
