@@ -76,7 +76,7 @@ def bench_mapping(
     T_body_cam = T_body_cam_nadir()
     step_ms: list[float] = []
     stages: dict[str, list[float]] = {
-        k: [] for k in ("register", "project", "fuse", "classify", "spots")
+        k: [] for k in ("register", "footprint", "fuse", "classify", "spots")
     }
     observed_cells: list[int] = []
     for i in range(warmup + frames):
@@ -100,7 +100,7 @@ def bench_mapping(
         t3 = perf_counter()
         if i >= warmup:
             step_ms.append((t3 - t0) * 1e3)
-            for k in ("register", "project", "fuse"):
+            for k in ("register", "footprint", "fuse"):
                 stages[k].append(timing[k])
             stages["classify"].append((t2 - t1) * 1e3)
             stages["spots"].append((t3 - t2) * 1e3)
@@ -109,18 +109,13 @@ def bench_mapping(
             progress(i + 1, warmup + frames)
     bw = memcpy_bandwidth_gb_s()
     n2 = gmap.n * gmap.n
-    k = float(np.median(observed_cells))
+    k_cells = float(np.median(observed_cells))
     C = NUM_CLASSES
-    # bytes the step must move: read the softmax; read + write the observed cells' class values
-    # and write their summaries (best, class, person, frame: 13 B); classify reads the N x N
-    # summaries (13 B) and writes the class map (1 B) plus its unrolled copy (2 B); the spot
-    # search reads the class map once per safe class and writes a mask and a distance (5 B).
-    bytes_step = (
-        softmaxes[0].nbytes
-        + k * (2 * C * 4 + 13)
-        + n2 * (13 + 3)
-        + n2 * len(safe) * 6
-    )
+    # bytes the step must move: read the softmax and write + read its (h, w, C) likelihood;
+    # read + write the observed cells' class values and write their summaries (best, class,
+    # person, frame, observed: 14 B); classify reads the N x N summaries (14 B) and writes the
+    # class map and observed mask (2 B); the spot search reads the class map once per safe class.
+    bytes_step = 3 * softmaxes[0].nbytes + k_cells * (2 * C * 4 + 14) + n2 * (14 + 2) + n2 * len(safe)
     bound_ms = bytes_step / (bw * 1e9) * 1e3
     step = _stats(step_ms)
     return {
@@ -132,7 +127,7 @@ def bench_mapping(
             "ratio_to_bound": step["p50"] / bound_ms,
             "bytes_per_step": int(bytes_step),
             "memcpy_gb_s": bw,
-            "observed_cells": int(k),
+            "observed_cells": int(k_cells),
             "frames": frames,
             "map_cells": [gmap.n, gmap.n, C],
             "softmax_shape": list(softmaxes[0].shape),

@@ -119,7 +119,9 @@ def class_id(name: str) -> int:
     try:
         return CLASS_NAMES.index(key)
     except ValueError:
-        raise ValueError(f"unknown class {name!r}; expected one of {', '.join(CLASS_NAMES)}") from None
+        raise ValueError(
+            f"unknown class {name!r}; expected one of {', '.join(CLASS_NAMES)}"
+        ) from None
 
 
 def colorize(class_ids: npt.NDArray[np.integer], alpha: int | None = None) -> npt.NDArray[np.uint8]:

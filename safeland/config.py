@@ -30,6 +30,7 @@ __all__ = [
     "MapConfig",
     "SafelandConfig",
     "SegmentationConfig",
+    "SimConfig",
     "SpotsConfig",
     "load_config",
     "config_from_dict",
@@ -111,14 +112,20 @@ class FusionConfig:
 
     #: the decay factor: EMA weight of the previous map and linear decay per unobserved frame
     alpha: float = 0.1
-    #: the conservative person rule: argmax person -> likelihood of person = 1
-    person_rule: bool = True
+    #: the conservative person rule when a pixel's argmax is person: "certain" sets the person
+    #: likelihood to 1 and the others to 0 (so a person on confidently mapped grass is seen at
+    #: once); "literal" only sets L[person] = 1 (the prior can outvote it); "off" disables it
+    person_rule: str = "certain"
     #: weight of a uniform distribution mixed into the prior, so no class is ever impossible
     prior_floor: float = 0.05
 
     def __post_init__(self) -> None:
         _fraction("fusion", "alpha", self.alpha, open_low=True)
         _fraction("fusion", "prior_floor", self.prior_floor)
+        if self.person_rule not in ("certain", "literal", "off"):
+            raise ConfigError(
+                f"fusion.person_rule: must be certain, literal or off, got {self.person_rule!r}"
+            )
 
 
 @dataclass(frozen=True, slots=True)
@@ -189,7 +196,95 @@ class SegmentationConfig:
                 f"got {self.backend!r}"
             )
         if not (isinstance(self.threads, int) and self.threads > 0):
-            raise ConfigError(f"segmentation.threads: must be a positive integer, got {self.threads!r}")
+            raise ConfigError(
+                f"segmentation.threads: must be a positive integer, got {self.threads!r}"
+            )
+
+
+@dataclass(frozen=True, slots=True)
+class SimConfig:
+    """The closed-loop simulator: rates, vehicle limits, people and the noisy segmenter."""
+
+    #: perception rate in simulated time (the paper's Jetson ran 1.3 to 12 Hz)
+    perception_hz: float = 10.0
+    #: telemetry ticks of the behaviour tree between frames
+    telemetry_hz: float = 20.0
+    #: vehicle and people integration rate
+    physics_hz: float = 50.0
+    #: start altitude above the ground, metres
+    altitude_m: float = 50.0
+    #: a trial that has not touched down by then fails
+    max_time_s: float = 300.0
+    scene: str = "industrial"
+    world_size_m: float = 300.0
+    world_res_m: float = 0.1
+    #: vehicle limits (horizontal / vertical speed, acceleration) and the LAND descent speed
+    max_h_speed_m_s: float = 5.0
+    max_v_speed_m_s: float = 2.0
+    max_accel_m_s2: float = 2.0
+    land_speed_m_s: float = 1.0
+    #: telemetry noise (std): position metres, AGL metres, attitude radians
+    pose_noise_m: float = 0.0
+    agl_noise_m: float = 0.0
+    attitude_noise_rad: float = 0.0
+    #: people: share of intruders (the first person always is one) and of people standing still
+    intruder_fraction: float = 0.35
+    standing_fraction: float = 0.25
+    #: probability that an intruder stays in the zone once there
+    intruder_stay_prob: float = 0.4
+    #: people spawn within this distance of the start point
+    people_spread_m: float = 30.0
+    #: noisy segmenter: probability a region is confused with a similar class per frame
+    noise_confusion_rate: float = 0.05
+    #: std of the Gaussian blur of the class boundaries, segmenter pixels
+    noise_blur_px: float = 0.8
+    #: expected false person blobs per frame
+    noise_false_person_rate: float = 0.05
+    #: probability that a given person is missed in a frame
+    noise_missed_person_rate: float = 0.1
+    #: confidence of the winning class (the rest spread over the other classes)
+    noise_peak: float = 0.85
+
+    def __post_init__(self) -> None:
+        for n in (
+            "perception_hz",
+            "telemetry_hz",
+            "physics_hz",
+            "altitude_m",
+            "max_time_s",
+            "world_size_m",
+            "world_res_m",
+            "max_h_speed_m_s",
+            "max_v_speed_m_s",
+            "max_accel_m_s2",
+            "land_speed_m_s",
+            "people_spread_m",
+            "noise_peak",
+        ):
+            _positive("sim", n, getattr(self, n))
+        for n in (
+            "pose_noise_m",
+            "agl_noise_m",
+            "attitude_noise_rad",
+            "noise_blur_px",
+            "noise_false_person_rate",
+        ):
+            v = getattr(self, n)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ConfigError(f"sim.{n}: must be a number >= 0, got {v!r}")
+        for n in (
+            "intruder_fraction",
+            "standing_fraction",
+            "intruder_stay_prob",
+            "noise_confusion_rate",
+            "noise_missed_person_rate",
+            "noise_peak",
+        ):
+            _fraction("sim", n, getattr(self, n))
+        if self.scene not in ("industrial", "urban", "rural"):
+            raise ConfigError(f"sim.scene: must be industrial, urban or rural, got {self.scene!r}")
+        if self.physics_hz < self.telemetry_hz:
+            raise ConfigError("sim.physics_hz: must be >= sim.telemetry_hz")
 
 
 @dataclass(frozen=True, slots=True)
@@ -202,6 +297,7 @@ class SafelandConfig:
     spots: SpotsConfig = field(default_factory=SpotsConfig)
     behavior: BehaviorConfig = field(default_factory=BehaviorConfig)
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
 
     def replace(self, **sections: Any) -> SafelandConfig:
         """Return a copy with whole sections replaced."""

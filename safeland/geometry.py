@@ -148,7 +148,7 @@ def T_body_cam_nadir(pitch_deg: float = 0.0) -> FloatArray:
 
 
 def validate_pose(T_world_body: npt.ArrayLike, agl_m: float) -> None:
-    """Raise `InvalidInputError` for a NaN/non-rigid pose or an AGL that is not a positive number."""
+    """Raise `InvalidInputError` for a NaN or non-rigid pose or an AGL that is not positive."""
     T = np.asarray(T_world_body, dtype=np.float64)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise InvalidInputError("pose: T_world_body must be a finite 4x4 transform")
@@ -156,7 +156,9 @@ def validate_pose(T_world_body: npt.ArrayLike, agl_m: float) -> None:
     if not np.allclose(R @ R.T, np.eye(3), atol=1e-4) or abs(np.linalg.det(R) - 1.0) > 1e-4:
         raise InvalidInputError("pose: rotation of T_world_body is not orthonormal")
     if not (isinstance(agl_m, (int, float)) and math.isfinite(agl_m) and agl_m > 0.0):
-        raise InvalidInputError(f"agl: height above ground must be a positive number, got {agl_m!r}")
+        raise InvalidInputError(
+            f"agl: height above ground must be a positive number, got {agl_m!r}"
+        )
 
 
 def pixels_to_ground(
@@ -189,7 +191,7 @@ def pixels_to_ground(
 def ground_to_pixels(
     camera: PinholeCamera, T_cam_world: npt.ArrayLike, points_world: npt.ArrayLike
 ) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
-    """`s = [K|0] T_cam_world m~` with distortion: world points (N, 3) -> pixels and in-front mask."""
+    """`s = [K|0] T_cam_world m~` with distortion: world points (N, 3) -> pixels, in-front mask."""
     T = np.asarray(T_cam_world, dtype=np.float64)
     p = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
     pc = p @ T[:3, :3].T + T[:3, 3]

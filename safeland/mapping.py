@@ -20,10 +20,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from time import perf_counter
 
 import numpy as np
 import numpy.typing as npt
 
+from . import _kernels
 from .camera import PinholeCamera
 from .classes import NUM_CLASSES, UNKNOWN, Cls
 from .config import FusionConfig, MapConfig
@@ -49,14 +51,16 @@ def fuse_observed(
     likelihood: npt.ArrayLike,
     *,
     alpha: float,
-    person_rule: bool = True,
+    person_rule: str = "certain",
     prior_floor: float = 0.05,
 ) -> F32:
     """Bayes update + EMA for observed cells; class axis last.
 
     `Q` is the prior normalised (uniform where it holds no evidence) mixed with `prior_floor` of a
     uniform distribution, so a class the map has never seen (a person walking onto grass) can
-    still win. If the likelihood's argmax is person, its person value is forced to 1.
+    still win. If the likelihood's argmax is person, its person value is forced to 1 and, with
+    `person_rule="certain"` (the default), every other class to 0: a soft person detection over a
+    confidently mapped lawn must win at once, which the literal rule cannot guarantee.
     `P = L*Q / sum(L*Q)` (epsilon-guarded) and `M_t = alpha * M_{t-1} + (1 - alpha) * P`.
 
     Args:
@@ -72,8 +76,12 @@ def fuse_observed(
         raise InvalidInputError(f"fusion: likelihood shape {L.shape} != map shape {M.shape}")
     L = np.nan_to_num(L, nan=0.0, posinf=1.0, neginf=0.0)
     np.clip(L, 0.0, None, out=L)
-    if person_rule:
+    if person_rule not in ("certain", "literal", "off"):
+        raise InvalidInputError(f"fusion: unknown person rule {person_rule!r}")
+    if person_rule != "off":
         is_person = (np.argmax(L, axis=-1) == PERSON) & (L[..., PERSON] > 0)
+        if person_rule == "certain":
+            L[is_person] = 0.0
         L[..., PERSON] = np.where(is_person, 1.0, L[..., PERSON])
     s = M.sum(axis=-1, keepdims=True)
     Q = np.where(s > _EPS, M / np.maximum(s, _EPS), 1.0 / C)
@@ -133,9 +141,7 @@ class Observation:
         p = self.probs
         if not isinstance(p, np.ndarray) or p.ndim != 3 or p.shape[0] != NUM_CLASSES:
             shape = getattr(p, "shape", None)
-            raise InvalidInputError(
-                f"softmax: expected shape ({NUM_CLASSES}, h, w), got {shape}"
-            )
+            raise InvalidInputError(f"softmax: expected shape ({NUM_CLASSES}, h, w), got {shape}")
         if p.shape[1:] != (self.camera.height_px, self.camera.width_px):
             raise InvalidInputError(
                 f"softmax: {p.shape[2]}x{p.shape[1]} does not match the camera's "
@@ -193,8 +199,8 @@ class GroundMap:
         self.n = self.map_cfg.cells
         self.cell_m = float(self.map_cfg.cell_m)
         n = self.n
-        #: stored class values as of each cell's last observation, ring coordinates (C, N, N)
-        self._values = np.zeros((NUM_CLASSES, n, n), dtype=np.float32)
+        #: stored class values as of each cell's last observation, ring coordinates (N, N, C)
+        self._values = np.zeros((n, n, NUM_CLASSES), dtype=np.float32)
         self._best = np.zeros((n, n), dtype=np.float32)
         self._best_cls = np.zeros((n, n), dtype=np.uint8)
         self._person = np.zeros((n, n), dtype=np.float32)
@@ -205,6 +211,8 @@ class GroundMap:
         self.origin_ij: tuple[int, int] | None = None
         self.z_ground_m = 0.0
         self.stamp_ns = 0
+        self.observed_cells = 0
+        self._lik = np.empty((0, 0, NUM_CLASSES), dtype=np.float32)
 
     # -- registration -------------------------------------------------------------------------
     def origin_for(self, x_m: float, y_m: float) -> tuple[int, int]:
@@ -225,10 +233,9 @@ class GroundMap:
         self.origin_ij = new
         if old is None:
             return (0, 0)
-        di, dj = new[0] - old[0], new[1] - old[1]
         self._clear_entering(old[0], new[0], axis=1)
         self._clear_entering(old[1], new[1], axis=0)
-        return (di, dj)
+        return (new[0] - old[0], new[1] - old[1])
 
     def _clear_entering(self, old0: int, new0: int, *, axis: int) -> None:
         n = self.n
@@ -242,20 +249,21 @@ class GroundMap:
         else:  # cells new0 .. old0-1 enter
             idx = np.arange(new0, old0) % n
         if axis == 1:
-            self._values[:, :, idx] = 0.0
+            self._values[:, idx, :] = 0.0
             for a in (self._best, self._person, self._observed):
                 a[:, idx] = 0
             self._last_obs[:, idx] = self.frame_index
         else:
-            self._values[:, idx, :] = 0.0
+            self._values[idx, :, :] = 0.0
             for a in (self._best, self._person, self._observed):
                 a[idx, :] = 0
             self._last_obs[idx, :] = self.frame_index
 
-    # -- projection ---------------------------------------------------------------------------
-    def _footprint_block(self, obs: Observation) -> tuple[int, int, int, int] | None:
+    # -- projection + fusion ------------------------------------------------------------------
+    def footprint_block(self, obs: Observation) -> tuple[int, int, int, int] | None:
         """Map-coordinate bounding box (r0, r1, c0, c1) of the footprint, clipped to the map."""
-        assert self.origin_ij is not None
+        if self.origin_ij is None:
+            raise InvalidInputError("map: register before projecting")
         max_range = self.map_cfg.max_range_agl_factor * obs.agl_m
         xy = footprint_on_ground(obs.camera, obs.T_world_cam, obs.z_ground_m, max_range_m=max_range)
         i0, j0 = self.origin_ij
@@ -269,144 +277,84 @@ class GroundMap:
             return None
         return r0, r1, c0, c1
 
-    def project(
-        self, obs: Observation, block: tuple[int, int, int, int]
-    ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.bool_]]:
-        """`s = [K|0] T_cam_world m~` for each cell centre of the block (nearest pixel).
+    def update(
+        self, obs: Observation, uav_xy_m: tuple[float, float], stamp_ns: int
+    ) -> dict[str, float]:
+        """Register under the UAV, project the observation (`s = [K|0] T_cam_world m~` per cell
+        centre, nearest pixel) and fuse it.
 
         Returns:
-            Flat pixel index (h*w,) into the softmax and the observed mask (h, w).
+            Stage timings in milliseconds: register, footprint, fuse (projection + fusion).
         """
-        assert self.origin_ij is not None
-        r0, r1, c0, c1 = block
-        i0, j0 = self.origin_ij
-        cam = obs.camera
-        xs = (i0 + np.arange(c0, c1) + 0.5) * self.cell_m
-        ys = (j0 + np.arange(r0, r1) + 0.5) * self.cell_m
-        T_cam_world = np.linalg.inv(obs.T_world_cam)
-        R = T_cam_world[:3, :3]
-        t = T_cam_world[:3, 3] + R[:, 2] * obs.z_ground_m
-        # camera coordinates of each cell centre, separable in x and y
-        px = R[:, 0][:, None] * xs[None, :]  # (3, w)
-        py = R[:, 1][:, None] * ys[None, :]  # (3, h)
-        pc = px[:, None, :] + py[:, :, None] + t[:, None, None]  # (3, h, w)
-        z = pc[2]
-        front = z > 1e-6
-        zs = np.where(front, z, 1.0)
-        xy = np.stack([pc[0] / zs, pc[1] / zs], axis=-1)
-        if cam.has_distortion:
-            xy = cam.distort(xy)
-        u = np.rint(xy[..., 0] * cam.fx + cam.cx)
-        v = np.rint(xy[..., 1] * cam.fy + cam.cy)
-        ok = front & (u >= 0) & (u < cam.width_px) & (v >= 0) & (v < cam.height_px)
-        max_range = self.map_cfg.max_range_agl_factor * obs.agl_m
-        cx, cy = obs.T_world_cam[0, 3], obs.T_world_cam[1, 3]
-        dx2 = (xs - cx) ** 2
-        dy2 = (ys - cy) ** 2
-        ok &= (dx2[None, :] + dy2[:, None]) <= max_range * max_range
-        ui = np.where(ok, u, 0).astype(np.intp)
-        vi = np.where(ok, v, 0).astype(np.intp)
-        return (vi * cam.width_px + ui).ravel(), ok
-
-    # -- fusion -------------------------------------------------------------------------------
-    def update(self, obs: Observation, uav_xy_m: tuple[float, float], stamp_ns: int) -> dict[str, float]:
-        """Register under the UAV and fuse one observation.
-
-        Returns:
-            Stage timings in milliseconds: register, project, fuse.
-        """
-        from time import perf_counter
-
         t0 = perf_counter()
         self.frame_index += 1
         self.register(*uav_xy_m)
         self._observed[:] = False
         t1 = perf_counter()
-        block = self._footprint_block(obs)
-        if block is None:
-            t2 = perf_counter()
-            self.z_ground_m, self.stamp_ns = obs.z_ground_m, stamp_ns
-            return {"register": (t1 - t0) * 1e3, "project": (t2 - t1) * 1e3, "fuse": 0.0}
-        pix, ok = self.project(obs, block)
+        block = self.footprint_block(obs)
         t2 = perf_counter()
-        self._fuse_block(obs, block, pix, ok)
+        self.observed_cells = 0
+        if block is not None:
+            self.observed_cells = self._fuse_block(obs, block)
         t3 = perf_counter()
         self.z_ground_m, self.stamp_ns = obs.z_ground_m, stamp_ns
         return {
             "register": (t1 - t0) * 1e3,
-            "project": (t2 - t1) * 1e3,
+            "footprint": (t2 - t1) * 1e3,
             "fuse": (t3 - t2) * 1e3,
         }
 
-    def _ring_index(self, block: tuple[int, int, int, int]) -> tuple[npt.NDArray[np.intp], ...]:
+    def _fuse_block(self, obs: Observation, block: tuple[int, int, int, int]) -> int:
         assert self.origin_ij is not None
-        r0, r1, c0, c1 = block
+        fc = self.fusion_cfg
+        cam = obs.camera
         i0, j0 = self.origin_ij
-        rows = (j0 + np.arange(r0, r1)) % self.n
-        cols = (i0 + np.arange(c0, c1)) % self.n
-        return rows, cols
-
-    def _fuse_block(
-        self,
-        obs: Observation,
-        block: tuple[int, int, int, int],
-        pix: npt.NDArray[np.intp],
-        ok: npt.NDArray[np.bool_],
-    ) -> None:
-        fc = self.fusion_cfg
-        alpha = np.float32(fc.alpha)
-        rows, cols = self._ring_index(block)
-        obs_r, obs_c = np.nonzero(ok)
-        ring_r = rows[obs_r]
-        ring_c = cols[obs_c]
-        flat = ring_r * self.n + ring_c  # (k,) ring-flat indices of observed cells
-        k = flat.size
-        if k == 0:
-            return
-        C = NUM_CLASSES
-        values = self._values.reshape(C, -1)
-        stored = values[:, flat]  # (C, k)
-        age = (self.frame_index - self._last_obs.ravel()[flat]).astype(np.float32)
-        prior = np.maximum(stored - alpha * age[None, :], 0.0)
-        prior[PERSON] = stored[PERSON]
-        sel = pix.reshape(ok.shape)[obs_r, obs_c]
-        L = obs.probs.reshape(C, -1)[:, sel].astype(np.float32, copy=False)
-        new = self._fuse_columns(prior, L)
-        values[:, flat] = new
-        person = new[PERSON].copy()
-        new[PERSON] = -1.0
-        self._best.ravel()[flat] = new.max(axis=0)
-        self._best_cls.ravel()[flat] = new.argmax(axis=0).astype(np.uint8)
-        self._person.ravel()[flat] = person
-        self._last_obs.ravel()[flat] = self.frame_index
-        self._observed.ravel()[flat] = True
-
-    def _fuse_columns(self, prior: F32, L: F32) -> F32:
-        """`fuse_observed` with the class axis first, written for speed on (C, k) columns."""
-        fc = self.fusion_cfg
-        C = NUM_CLASSES
-        L = np.nan_to_num(L, nan=0.0, posinf=1.0, neginf=0.0, copy=True)
-        np.maximum(L, 0.0, out=L)
-        if fc.person_rule:
-            is_person = (L.argmax(axis=0) == PERSON) & (L[PERSON] > 0)
-            L[PERSON, is_person] = 1.0
-        s = prior.sum(axis=0)
-        has = s > _EPS
-        inv = np.where(has, (1.0 - fc.prior_floor) / np.maximum(s, _EPS), 0.0).astype(np.float32)
-        add = np.where(has, fc.prior_floor / C, 1.0 / C).astype(np.float32)
-        Q = prior * inv[None, :] + add[None, :]
-        LQ = L * Q
-        norm = LQ.sum(axis=0)
-        scale = np.where(norm > _EPS, (1.0 - fc.alpha) / np.maximum(norm, _EPS), 0.0).astype(
-            np.float32
+        T_cam_world = np.linalg.inv(obs.T_world_cam)
+        R = np.ascontiguousarray(T_cam_world[:3, :3])
+        t = T_cam_world[:3, 3] + R[:, 2] * obs.z_ground_m
+        max_range = self.map_cfg.max_range_agl_factor * obs.agl_m
+        probs = np.ascontiguousarray(obs.probs, dtype=np.float32)
+        C, h, w = probs.shape
+        if self._lik.shape != (h, w, C):
+            self._lik = np.empty((h, w, C), dtype=np.float32)
+        rule = {"off": 0, "literal": 1, "certain": 2}[fc.person_rule]
+        _kernels.prepare_likelihood(probs, rule, self._lik)
+        r0, r1, c0, c1 = block
+        return int(
+            _kernels.fuse_footprint(
+                self._values,
+                self._best,
+                self._best_cls,
+                self._person,
+                self._last_obs,
+                self._observed,
+                self._lik,
+                r0,
+                r1,
+                c0,
+                c1,
+                i0,
+                j0,
+                self.cell_m,
+                R,
+                np.ascontiguousarray(t),
+                cam.fx,
+                cam.fy,
+                cam.cx,
+                cam.cy,
+                np.asarray(cam.dist, dtype=np.float64),
+                float(obs.T_world_cam[0, 3]),
+                float(obs.T_world_cam[1, 3]),
+                max_range * max_range,
+                self.frame_index,
+                fc.alpha,
+                fc.prior_floor,
+            )
         )
-        out = LQ * scale[None, :] + np.float32(fc.alpha) * prior
-        np.clip(out, 0.0, 1.0, out=out)
-        return out
 
     # -- read-out -----------------------------------------------------------------------------
-    def _unroll(self, ring: np.ndarray) -> np.ndarray:
-        """Ring coordinates -> map coordinates (last two axes)."""
+    def _unroll(self, ring: np.ndarray, axes: tuple[int, int] = (0, 1)) -> np.ndarray:
+        """Ring coordinates -> map coordinates (rows, cols on `axes`)."""
         if self.origin_ij is None:
             return ring
         i0, j0 = self.origin_ij
@@ -414,33 +362,49 @@ class GroundMap:
         c = i0 % self.n
         if r == 0 and c == 0:
             return ring
-        return np.roll(ring, shift=(-r, -c), axis=(-2, -1))
+        return np.roll(ring, shift=(-r, -c), axis=axes)
 
     def classes(self) -> npt.NDArray[np.uint8]:
         """Filtered classes (N, N) in map coordinates, UNKNOWN below the evidence threshold."""
-        thr = np.float32(self.map_cfg.evidence_threshold)
-        age = (self.frame_index - self._last_obs).astype(np.float32)
-        eff = self._best - np.float32(self.fusion_cfg.alpha) * age
-        person_wins = (self._person >= eff) & (self._person >= thr)
-        out = np.where(eff >= thr, self._best_cls, np.uint8(UNKNOWN)).astype(np.uint8)
-        out[person_wins] = PERSON
-        return self._unroll(out)
+        return self._classify()[0]
+
+    def _classify(self) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.bool_]]:
+        i0, j0 = self.origin_ij or (0, 0)
+        out_cls = np.empty((self.n, self.n), dtype=np.uint8)
+        out_obs = np.empty((self.n, self.n), dtype=bool)
+        idx = np.arange(self.n)
+        _kernels.classify_unroll(
+            self._best,
+            self._best_cls,
+            self._person,
+            self._last_obs,
+            self._observed,
+            (j0 + idx) % self.n,
+            (i0 + idx) % self.n,
+            self.frame_index,
+            self.fusion_cfg.alpha,
+            self.map_cfg.evidence_threshold,
+            out_cls,
+            out_obs,
+        )
+        return out_cls, out_obs
 
     def probabilities(self) -> F32:
         """Effective (decayed) class values (N, N, C) in map coordinates; slow, for tests and UI."""
         age = (self.frame_index - self._last_obs).astype(np.float32)
-        vals = np.maximum(self._values - np.float32(self.fusion_cfg.alpha) * age[None], 0.0)
-        vals[PERSON] = self._values[PERSON]
-        return np.ascontiguousarray(np.moveaxis(self._unroll(vals), 0, -1))
+        vals = np.maximum(self._values - np.float32(self.fusion_cfg.alpha) * age[..., None], 0.0)
+        vals[..., PERSON] = self._values[..., PERSON]
+        return np.ascontiguousarray(self._unroll(vals))
 
     def snapshot(self) -> MapSnapshot:
         """The filtered map in map coordinates."""
         i0, j0 = self.origin_ij or (-(self.n // 2), -(self.n // 2))
+        classes, observed = self._classify()
         return MapSnapshot(
-            classes=self.classes(),
+            classes=classes,
             origin_xy_m=(i0 * self.cell_m, j0 * self.cell_m),
             cell_m=self.cell_m,
-            observed=self._unroll(self._observed),
+            observed=observed,
             z_ground_m=self.z_ground_m,
             stamp_ns=self.stamp_ns,
         )

@@ -80,9 +80,7 @@ class Frame:
         return (float(t[0]), float(t[1]), float(t[2]))
 
 
-def map_frame(
-    gmap: GroundMap, frame: Frame, seg: Segmentation
-) -> dict[str, float]:
+def map_frame(gmap: GroundMap, frame: Frame, seg: Segmentation) -> dict[str, float]:
     """Project one segmentation onto the map at `z_ground = z_uav - agl` and fuse it.
 
     Raises:
@@ -213,7 +211,9 @@ class LandingPipeline:
             )
             return Segmentation(np.asarray(frame.softmax, dtype=np.float32), cam)
         if self.segmenter is None:
-            raise InvalidInputError("pipeline: no segmenter configured and the frame has no softmax")
+            raise InvalidInputError(
+                "pipeline: no segmenter configured and the frame has no softmax"
+            )
         return self.segmenter.segment(frame)
 
     def step(self, frame: Frame) -> Decision:

@@ -96,14 +96,19 @@ def find_candidates(
     classes = snapshot.classes
     out: list[LandingSpot] = []
     for c in safe_classes:
-        mask = classes == c
-        if not mask.any():
+        mask_full = classes == c
+        rows = np.flatnonzero(mask_full.any(axis=1))
+        if rows.size == 0:
             continue
+        cols = np.flatnonzero(mask_full.any(axis=0))
+        # work on the class's bounding box: everything outside it is border anyway
+        r0, c0 = int(rows[0]), int(cols[0])
+        mask = mask_full[r0 : int(rows[-1]) + 1, c0 : int(cols[-1]) + 1]
         clearance = _clearance_m(mask, snapshot.cell_m)
         good = clearance >= r_safe_m
         if not good.any():
             continue
-        n_labels, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+        n_labels, labels = cv2.connectedComponents(mask.view(np.uint8), connectivity=8)
         rr, cc = np.nonzero(good)
         lab = labels[rr, cc]
         val = clearance[rr, cc]
@@ -111,7 +116,7 @@ def find_candidates(
         lab_sorted = lab[order]
         last = np.r_[lab_sorted[1:] != lab_sorted[:-1], True]
         for idx in order[last]:
-            x_m, y_m = snapshot.center_of(int(rr[idx]), int(cc[idx]))
+            x_m, y_m = snapshot.center_of(int(rr[idx]) + r0, int(cc[idx]) + c0)
             out.append(LandingSpot(x_m, y_m, float(val[idx]), int(c)))
     return out
 
@@ -123,7 +128,7 @@ def select_spot(
     policy: str = "clearance",
     uav_xy_m: tuple[float, float] | None = None,
 ) -> LandingSpot | None:
-    """Choose a spot: largest clearance, class rank breaking ties ("nearest": closest to the UAV)."""
+    """Choose a spot: largest clearance, class rank breaking ties ("nearest": nearest the UAV)."""
     if not candidates:
         return None
     rank = {int(c): i for i, c in enumerate(safe_classes)}

@@ -26,16 +26,20 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def _print_mapping(m: dict[str, Any]) -> None:
-    print(f"mapping: {m['map_cells'][0]}x{m['map_cells'][1]}x{m['map_cells'][2]} map, "
-          f"softmax {m['softmax_shape']}, {m['frames']} frames at {m['altitude_m']:.0f} m, "
-          f"{m['observed_cells']} cells observed per frame")
+    print(
+        f"mapping: {m['map_cells'][0]}x{m['map_cells'][1]}x{m['map_cells'][2]} map, "
+        f"softmax {m['softmax_shape']}, {m['frames']} frames at {m['altitude_m']:.0f} m, "
+        f"{m['observed_cells']} cells observed per frame"
+    )
     print(f"  {'stage':<10} {'p50 ms':>8} {'p90 ms':>8}")
     for k, v in m["stages_ms"].items():
         print(f"  {k:<10} {v:8.3f} {m['stages_p90_ms'][k]:8.3f}")
     s = m["step_ms"]
     print(f"  {'step':<10} {s['p50']:8.3f} {s['p90']:8.3f}")
-    print(f"  memcpy {m['memcpy_gb_s']:.1f} GB/s; step moves {m['bytes_per_step'] / 1e6:.2f} MB "
-          f"-> bound {m['bound_ms']:.3f} ms; step / bound = {m['ratio_to_bound']:.2f}x")
+    print(
+        f"  memcpy {m['memcpy_gb_s']:.1f} GB/s; step moves {m['bytes_per_step'] / 1e6:.2f} MB "
+        f"-> bound {m['bound_ms']:.3f} ms; step / bound = {m['ratio_to_bound']:.2f}x"
+    )
 
 
 def run(args: argparse.Namespace) -> int:

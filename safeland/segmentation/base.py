@@ -1,4 +1,4 @@
-"""The segmenter protocol: a frame in, a softmax over the 20 classes at the model's resolution out."""
+"""The segmenter protocol: a frame in, a softmax over the 20 classes at model resolution out."""
 
 from __future__ import annotations
 

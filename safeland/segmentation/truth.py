@@ -34,7 +34,9 @@ def one_hot_downsample(
     if h == 0 or w == 0:
         raise SegmentationError(f"truth: image {W}x{H} too small for 1/{factor}")
     ids = ids[: h * factor, : w * factor].astype(np.int64)
-    block = (np.arange(h * factor) // factor)[:, None] * w + (np.arange(w * factor) // factor)[None, :]
+    block = (np.arange(h * factor) // factor)[:, None] * w + (np.arange(w * factor) // factor)[
+        None, :
+    ]
     valid = ids < NUM_CLASSES
     key = (np.where(valid, ids, 0) * (h * w) + block)[valid]
     counts = np.bincount(key.ravel(), minlength=NUM_CLASSES * h * w).astype(np.float32)

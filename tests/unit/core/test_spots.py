@@ -1,0 +1,141 @@
+"""Landing spots: clearance in metres, segments, border, history, zone checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from safeland.classes import UNKNOWN, Cls
+from safeland.mapping import MapSnapshot
+from safeland.spots import (
+    LandingSpot,
+    SpotHistory,
+    check_zone,
+    find_candidates,
+    select_spot,
+)
+
+SAFE = (Cls.GRASS, Cls.GRAVEL)
+CELL = 0.25
+
+
+def snapshot(classes: np.ndarray, origin=(-50.0, -50.0)) -> MapSnapshot:
+    return MapSnapshot(
+        classes=classes.astype(np.uint8),
+        origin_xy_m=origin,
+        cell_m=CELL,
+        observed=np.ones(classes.shape, bool),
+        z_ground_m=0.0,
+        stamp_ns=0,
+    )
+
+
+def disc_map(radius_m: float, centre=(5.0, -3.0), n=400, background=Cls.ROAD):
+    snap = snapshot(np.full((n, n), background))
+    rr, cc = np.mgrid[0:n, 0:n]
+    x = snap.origin_xy_m[0] + (cc + 0.5) * CELL
+    y = snap.origin_xy_m[1] + (rr + 0.5) * CELL
+    inside = (x - centre[0]) ** 2 + (y - centre[1]) ** 2 <= radius_m**2
+    snap.classes[inside] = Cls.GRASS
+    return snap, (x, y)
+
+
+def test_a_10m_grass_disc_gives_one_spot_at_its_centre_with_5m_clearance():
+    # a disc 10 m across (radius 5 m): the clearance is about 5 m (metres, not cells)
+    snap, _ = disc_map(5.0)
+    spots = find_candidates(snap, safe_classes=SAFE, r_safe_m=3.0)
+    assert len(spots) == 1
+    s = spots[0]
+    off = s.distance_to(5.0, -3.0)
+    assert off <= CELL  # the centre is a cell corner: the spot is the nearest cell centre
+    assert s.clearance_m == pytest.approx(5.0, abs=1.5 * CELL)
+    # clearance = radius - offset of the spot, up to the digitisation of the rim (half a cell)
+    assert s.clearance_m == pytest.approx(5.0 - off, abs=0.5 * CELL)
+    assert s.cls == Cls.GRASS
+
+
+def test_a_person_inside_splits_the_zone():
+    snap, (x, y) = disc_map(8.0, centre=(0.0, 0.0))
+    whole = find_candidates(snap, safe_classes=SAFE, r_safe_m=3.0)
+    assert len(whole) == 1 and whole[0].clearance_m == pytest.approx(8.0, abs=1.5 * CELL)
+    # a person-wide wall across the middle splits the disc into two segments
+    snap.classes[np.abs(x) <= 0.5] = Cls.PERSON
+    split = find_candidates(snap, safe_classes=SAFE, r_safe_m=3.0)
+    assert len(split) == 2
+    assert {np.sign(s.x_m) for s in split} == {-1.0, 1.0}
+    assert all(s.clearance_m < 4.0 for s in split)
+    # a person at the centre moves the best spot away from them by at least r_safe
+    snap2, (x2, y2) = disc_map(8.0, centre=(0.0, 0.0))
+    snap2.classes[(x2**2 + y2**2) <= 0.3**2] = Cls.PERSON
+    best = select_spot(find_candidates(snap2, safe_classes=SAFE, r_safe_m=3.0), safe_classes=SAFE)
+    assert best is not None and best.distance_to(0.0, 0.0) >= 3.0
+
+
+def test_the_map_border_and_unknown_limit_clearance():
+    n = 400
+    cls = np.full((n, n), Cls.GRASS)
+    spots = find_candidates(snapshot(cls), safe_classes=SAFE, r_safe_m=3.0)
+    assert len(spots) == 1
+    assert spots[0].clearance_m == pytest.approx(50.0, abs=CELL)  # half the 100 m map
+    cls[:, : n // 2] = UNKNOWN
+    spots = find_candidates(snapshot(cls), safe_classes=SAFE, r_safe_m=3.0)
+    assert spots[0].clearance_m == pytest.approx(25.0, abs=CELL)
+    assert spots[0].x_m > 0
+
+
+def test_below_r_safe_gives_none():
+    snap, _ = disc_map(2.5)
+    assert find_candidates(snap, safe_classes=SAFE, r_safe_m=3.0) == []
+    assert len(find_candidates(snap, safe_classes=SAFE, r_safe_m=2.0)) == 1
+
+
+def test_each_class_segment_is_its_own_and_rank_breaks_ties():
+    n = 400
+    cls = np.full((n, n), Cls.ROAD)
+    cls[100:140, 100:140] = Cls.GRAVEL  # 10 m square
+    cls[200:240, 200:240] = Cls.GRASS  # same size
+    snap = snapshot(cls)
+    cands = find_candidates(snap, safe_classes=SAFE, r_safe_m=3.0)
+    assert sorted(c.cls for c in cands) == sorted([Cls.GRASS, Cls.GRAVEL])
+    assert select_spot(cands, safe_classes=SAFE).cls == Cls.GRASS
+    assert select_spot(cands, safe_classes=(Cls.GRAVEL, Cls.GRASS)).cls == Cls.GRAVEL
+    # touching segments of different safe classes bound each other
+    cls[140:180, 100:140] = Cls.GRASS
+    both = find_candidates(snapshot(cls), safe_classes=SAFE, r_safe_m=3.0)
+    gravel = [c for c in both if c.cls == Cls.GRAVEL]
+    assert gravel and gravel[0].clearance_m <= 5.0 + CELL
+
+
+def test_history_merges_repeated_sightings_within_r_safe():
+    h = SpotHistory(merge_radius_m=3.0)
+    h.add([LandingSpot(10.0, 10.0, 4.0, Cls.GRASS)], 1)
+    h.add([LandingSpot(11.0, 10.5, 4.5, Cls.GRASS)], 2)
+    h.add([LandingSpot(30.0, 10.0, 6.0, Cls.GRASS)], 3)
+    assert len(h) == 2
+    e = h.entries[0]
+    assert e.sightings == 2 and e.first_seen_ns == 1 and e.last_seen_ns == 2
+    assert e.spot.x_m == 11.0
+    assert h.best(4, safe_classes=SAFE).x_m == 30.0
+    h.reject(30.5, 10.0, 4, until_ns=100, reason="person in zone")
+    assert h.is_rejected(30.0, 10.0, 50) and not h.is_rejected(30.0, 10.0, 100)
+    assert h.best(50, safe_classes=SAFE).x_m == 11.0
+
+
+def test_zone_checks():
+    snap, (x, y) = disc_map(8.0, centre=(0.0, 0.0))
+    kw = dict(r_safe_m=3.0, safe_classes=SAFE)
+    z = check_zone(snap, 0.0, 0.0, **kw)
+    assert not z.has_unsafe and not z.has_dynamic and z.reason() == ""
+    # unknown cells do not invalidate
+    snap.classes[(x**2 + y**2) <= 1.0] = UNKNOWN
+    z = check_zone(snap, 0.0, 0.0, **kw)
+    assert not z.has_unsafe and z.unknown_cells > 0
+    # an observed tree 2.5 m away invalidates; 3.5 m away does not
+    snap.classes[(np.abs(x - 2.5) < 0.2) & (np.abs(y) < 0.2)] = Cls.TREE
+    assert check_zone(snap, 0.0, 0.0, **kw).has_unsafe
+    assert not check_zone(snap, -1.1, 0.0, **kw).has_unsafe
+    # a person in the zone is dynamic (and unsafe)
+    snap.classes[(np.abs(x + 1.0) < 0.3) & (np.abs(y - 1.0) < 0.3)] = Cls.PERSON
+    z = check_zone(snap, 0.0, 0.0, **kw)
+    assert z.has_dynamic and z.dynamic_class == Cls.PERSON and "person" in z.reason()
+    assert not check_zone(snapshot(np.full((400, 400), UNKNOWN)), 500.0, 0.0, **kw).in_map
