@@ -10,4 +10,5 @@ COMMAND_MODULES: tuple[str, ...] = (
     "safeland.commands.config_cmd",
     "safeland.commands.bench_cmd",
     "safeland.commands.demo_cmd",
+    "safeland.commands.process_cmd",
 )

@@ -1,0 +1,25 @@
+"""Input/output edges: recorded flights (MCAP recorder, .mcap / rosbag2 / ROS 1 readers), MAVLink.
+
+Submodules are imported on use (`from safeland.io.reader import open_flight`); the names below
+are re-exported lazily so importing one edge never loads the others.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = ["Flight", "Recorder", "open_flight"]
+
+_LAZY = {
+    "Flight": "safeland.io.reader",
+    "open_flight": "safeland.io.reader",
+    "Recorder": "safeland.io.recorder",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'safeland.io' has no attribute {name!r}")

@@ -1,0 +1,294 @@
+"""`safeland process`: run the pipeline headless on a recorded flight, summarise, re-record.
+
+On a recording the behaviour tree decides but commands nothing (nothing executes its commands).
+Where the recording holds our own earlier `/safeland/state`, each new decision is compared with the
+recorded one at the same stamp (phase, selected spot within one map cell).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..config import SafelandConfig
+from ..decision import Decision
+from ..errors import RecordingError, SegmentationError
+from ..pipeline import Behavior, LandingPipeline
+from ..segmentation.base import Segmenter
+from .reader import Flight, open_flight
+from .sources import RawMessage
+
+__all__ = [
+    "INTERVENTION_KINDS",
+    "SEGMENTER_MODES",
+    "ProcessTimings",
+    "make_behavior",
+    "process_flight",
+]
+
+SEGMENTER_MODES = ("auto", "truth", "model", "recorded")
+#: event kinds that count as safety interventions in the summary
+INTERVENTION_KINDS = ("pause", "abort", "reroute", "hold", "failsafe", "watchdog", "operator")
+
+
+def make_behavior(config: SafelandConfig) -> Behavior | None:
+    """The py_trees landing tree when `safeland.behavior` has one, else None (PerceptionOnly)."""
+    try:
+        from .. import behavior as behavior_mod  # type: ignore[attr-defined]
+    except ImportError:
+        return None
+    cls = getattr(behavior_mod, "LandingTree", None)
+    if cls is None:
+        return None
+    try:
+        return cls(config)  # type: ignore[no-any-return]
+    except TypeError:
+        return cls(config=config)  # type: ignore[no-any-return]
+
+
+def _make_segmenter(
+    mode: str, flight: Flight, config: SafelandConfig
+) -> tuple[str, Segmenter | None]:
+    """(resolved mode, segmenter); `recorded` needs none (frames carry the recorded softmax)."""
+    if mode not in SEGMENTER_MODES:
+        raise SegmentationError(f"--segmenter: one of {', '.join(SEGMENTER_MODES)}, got {mode!r}")
+    if mode == "auto":
+        mode = "truth" if "truth" in flight.roles else "model"
+    if mode == "truth":
+        if "truth" not in flight.roles:
+            raise RecordingError(
+                f"{flight.path}: no truth segmentation topic (/sim/semantic); "
+                "use --segmenter model or recorded"
+            )
+        from ..segmentation.truth import TruthSegmenter
+
+        return mode, TruthSegmenter()
+    if mode == "recorded":
+        if "segmentation" not in flight.roles:
+            raise RecordingError(
+                f"{flight.path}: no recorded segmentation (/safeland/segmentation) to reuse"
+            )
+        return mode, None
+    try:
+        from ..segmentation.factory import make_segmenter
+    except ImportError as err:
+        raise SegmentationError(f"--segmenter model: no model backend available ({err})") from err
+    seg_cfg = config.segmentation
+    return mode, make_segmenter(
+        type(seg_cfg)(backend="model", model_path=seg_cfg.model_path, threads=seg_cfg.threads)
+    )
+
+
+@dataclass
+class ProcessTimings:
+    """Wall seconds by stage: index (pass 1), decode (images), pipeline, write (--out)."""
+
+    index_s: float = 0.0
+    decode_s: float = 0.0
+    pipeline_s: float = 0.0
+    write_s: float = 0.0
+    stages_ms: dict[str, float] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "index_s": round(self.index_s, 4),
+            "decode_s": round(self.decode_s, 4),
+            "pipeline_s": round(self.pipeline_s, 4),
+            "write_s": round(self.write_s, 4),
+            "pipeline_stages_ms_total": {k: round(v, 2) for k, v in self.stages_ms.items()},
+        }
+
+
+def _same_spot(a: Mapping[str, Any] | None, b: Mapping[str, Any] | None, tol_m: float) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    return math.hypot(float(a["x_m"]) - float(b["x_m"]), float(a["y_m"]) - float(b["y_m"])) <= tol_m
+
+
+class _Copier:
+    """Copies every input message into the output recording; our old outputs go under /recorded."""
+
+    def __init__(self, flight: Flight, rec: Any) -> None:
+        self.flight, self.rec = flight, rec
+        self.copied = 0
+        self.not_copied = 0
+        self.seconds = 0.0
+
+    def __call__(self, m: RawMessage) -> None:
+        t0 = time.perf_counter()
+        cdr = self.flight.as_cdr(m)
+        if cdr is None:
+            self.not_copied += 1
+        else:
+            topic = m.topic
+            if topic.startswith("/safeland/"):
+                topic = "/recorded" + topic
+            self.rec.write_raw(topic, m.msgtype, cdr[1], m.log_time_ns, schema_text=cdr[0])
+            self.copied += 1
+        self.seconds += time.perf_counter() - t0
+
+
+def process_flight(
+    path: str | Path,
+    *,
+    segmenter: str = "auto",
+    config: SafelandConfig | None = None,
+    out: str | Path | None = None,
+    topics: Mapping[str, str] | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run the pipeline on every frame of a recording and return the summary.
+
+    Returns:
+        The summary: frames, frames_skipped, duration_s, wall_s, realtime_factor, phases,
+        selected_spots, interventions (the issue's `--json` keys), plus `comparison` (with the
+        recording's own earlier decisions, or None) and `diagnostics` (skip reasons, dropped
+        inputs, stage timings, roles, segmenter, behaviour).
+
+    Raises:
+        RecordingError / SegmentationError: a recording or segmenter that cannot be used.
+    """
+    from tqdm import tqdm
+
+    cfg = config or SafelandConfig()
+    wall0 = time.perf_counter()
+    flight = open_flight(path, topics, config=cfg)
+    with flight:
+        mode, seg = _make_segmenter(segmenter, flight, cfg)
+        behavior = make_behavior(cfg)
+        pipe = LandingPipeline(cfg, segmenter=seg, behavior=behavior)
+        rec = None
+        copier = None
+        if out is not None:
+            from .recorder import Recorder
+
+            rec = Recorder(
+                out,
+                metadata={
+                    "source": str(path),
+                    "segmenter": mode,
+                    "behavior": type(pipe.behavior).__name__,
+                },
+            )
+            copier = _Copier(flight, rec)
+        tm = ProcessTimings(index_s=flight.index_wall_s)
+        phases: list[dict[str, Any]] = []
+        spots: list[dict[str, Any]] = []
+        interventions: list[dict[str, Any]] = []
+        recorded = {int(s["stamp_ns"]): s for s in flight.recorded_states if "stamp_ns" in s}
+        cmp: dict[str, Any] = {
+            "states_compared": 0,
+            "phase_mismatches": 0,
+            "spot_mismatches": 0,
+            "first": [],
+        }
+        tol = cfg.map.cell_m
+        n = 0
+        last_phase = None
+        last_spot: dict[str, Any] | None = None
+        frames = flight.frames(
+            images=(mode == "model"),
+            truth=(mode == "truth"),
+            segmentation=(mode == "recorded"),
+            require=("truth",)
+            if mode == "truth"
+            else ("segmentation",)
+            if mode == "recorded"
+            else (),
+            on_message=copier,
+        )
+        bar = tqdm(
+            total=flight.camera_count,
+            unit="frame",
+            desc="process",
+            disable=not progress,
+            file=sys.stderr,
+            leave=False,
+        )
+        try:
+            for frame in frames:
+                t0 = time.perf_counter()
+                d: Decision = pipe.step(frame)
+                t1 = time.perf_counter()
+                tm.pipeline_s += t1 - t0
+                for k, v in d.timings_ms.items():
+                    tm.stages_ms[k] = tm.stages_ms.get(k, 0.0) + v
+                if rec is not None:
+                    rec.write_decision(d)
+                    tm.write_s += time.perf_counter() - t1
+                n += 1
+                bar.update(1)
+                t_s = round(flight.t_s(d.stamp_ns), 3)
+                if d.phase != last_phase:
+                    phases.append({"t_s": t_s, "phase": d.phase.value})
+                    last_phase = d.phase
+                sel = d.selected.to_json() if d.selected is not None else None
+                if sel is not None and not _same_spot(sel, last_spot, tol):
+                    spots.append({"t_s": t_s, **sel})
+                last_spot = sel
+                for ev in d.events:
+                    if ev.kind in INTERVENTION_KINDS:
+                        interventions.append(
+                            {
+                                "t_s": round(flight.t_s(ev.stamp_ns), 3),
+                                "kind": ev.kind,
+                                "reason": ev.reason,
+                            }
+                        )
+                old = recorded.get(int(d.stamp_ns))
+                if old is not None:
+                    cmp["states_compared"] += 1
+                    phase_ok = old.get("phase") == d.phase.value
+                    spot_ok = _same_spot(old.get("selected"), sel, tol)
+                    if not phase_ok:
+                        cmp["phase_mismatches"] += 1
+                    if not spot_ok:
+                        cmp["spot_mismatches"] += 1
+                    if (not phase_ok or not spot_ok) and len(cmp["first"]) < 10:
+                        cmp["first"].append(
+                            {
+                                "t_s": t_s,
+                                "recorded_phase": old.get("phase"),
+                                "phase": d.phase.value,
+                                "recorded_selected": old.get("selected"),
+                                "selected": sel,
+                            }
+                        )
+        finally:
+            bar.close()
+            if rec is not None:
+                t1 = time.perf_counter()
+                rec.close()
+                tm.write_s += time.perf_counter() - t1
+        tm.decode_s = flight.decode_s
+        if copier is not None:
+            tm.write_s += copier.seconds
+        wall = time.perf_counter() - wall0
+        duration = flight.duration_s
+        return {
+            "frames": n,
+            "frames_skipped": int(sum(flight.skipped.values())),
+            "duration_s": round(duration, 3),
+            "wall_s": round(wall, 3),
+            "realtime_factor": round(duration / wall, 2) if wall > 0 else None,
+            "phases": phases,
+            "selected_spots": spots,
+            "interventions": interventions,
+            "comparison": cmp if recorded else None,
+            "diagnostics": {
+                "skipped_by_reason": dict(flight.skipped),
+                "dropped": dict(flight.dropped),
+                "timings": tm.to_json(),
+                "roles": dict(flight.roles),
+                "segmenter": mode,
+                "behavior": type(pipe.behavior).__name__,
+                "bytes": flight.bytes_total,
+                "copied_messages": copier.copied if copier else 0,
+                "not_copied_messages": copier.not_copied if copier else 0,
+            },
+        }
