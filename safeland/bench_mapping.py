@@ -115,7 +115,9 @@ def bench_mapping(
     # read + write the observed cells' class values and write their summaries (best, class,
     # person, frame, observed: 14 B); classify reads the N x N summaries (14 B) and writes the
     # class map and observed mask (2 B); the spot search reads the class map once per safe class.
-    bytes_step = 3 * softmaxes[0].nbytes + k_cells * (2 * C * 4 + 14) + n2 * (14 + 2) + n2 * len(safe)
+    bytes_step = (
+        3 * softmaxes[0].nbytes + k_cells * (2 * C * 4 + 14) + n2 * (14 + 2) + n2 * len(safe)
+    )
     bound_ms = bytes_step / (bw * 1e9) * 1e3
     step = _stats(step_ms)
     return {
