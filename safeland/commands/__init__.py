@@ -10,5 +10,8 @@ COMMAND_MODULES: tuple[str, ...] = (
     "safeland.commands.config_cmd",
     "safeland.commands.bench_cmd",
     "safeland.commands.demo_cmd",
+    "safeland.commands.segmentation_cmd",
     "safeland.commands.process_cmd",
+    "safeland.commands.live_cmd",
+    "safeland.commands.sim_vehicle_cmd",
 )

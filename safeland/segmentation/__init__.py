@@ -1,8 +1,23 @@
-"""Segmentation backends behind one protocol (DESIGN step 1)."""
+"""Segmentation backends behind one protocol (DESIGN step 1).
+
+`make_segmenter(cfg)` builds one from a `SegmentationConfig`: truth, noisy (simulator), model (the
+shipped SegFormer), segformer (a `save_pretrained` folder), onnx (an ONNX export). Model backends
+import torch / onnxruntime lazily.
+"""
 
 from __future__ import annotations
 
 from .base import Segmentation, Segmenter
+from .factory import BACKENDS, make_segmenter
+from .preprocess import Preprocessing
 from .truth import TruthSegmenter, one_hot_downsample
 
-__all__ = ["Segmentation", "Segmenter", "TruthSegmenter", "one_hot_downsample"]
+__all__ = [
+    "BACKENDS",
+    "Preprocessing",
+    "Segmentation",
+    "Segmenter",
+    "TruthSegmenter",
+    "make_segmenter",
+    "one_hot_downsample",
+]

@@ -1,0 +1,157 @@
+"""Model backends: SegFormer through torch/transformers, and ONNX Runtime.
+
+Both read the model folder's `safeland_preprocessing.json`, return the softmax over the 20 classes
+at the model's output resolution (1/4 of its input for SegFormer) and the camera resized to it.
+"""
+
+from __future__ import annotations
+
+import typing
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import numpy.typing as npt
+
+from ..errors import SegmentationError
+from .base import Segmentation
+from .model import ONNX_FILE, quiet_hf
+from .preprocess import Preprocessing, check_image
+
+if TYPE_CHECKING:
+    from ..pipeline import Frame
+
+__all__ = ["OnnxSegmenter", "SegformerSegmenter", "shipped_model_dir"]
+
+#: The model the package ships (trained by `safeland train-segmenter`; see its MODEL_CARD.md).
+SHIPPED_MODEL = "safeland-tiny"
+
+
+def shipped_model_dir() -> Path:
+    """Folder of the shipped model inside the package."""
+    return Path(__file__).resolve().parent.parent / "data" / "models" / SHIPPED_MODEL
+
+
+class _ModelSegmenter:
+    """Common frame handling: check the image, prepare it, run, wrap with the resized camera."""
+
+    name = "model"
+    prep: Preprocessing
+
+    def probs(self, image_bgr: npt.NDArray[np.uint8]) -> npt.NDArray[np.float32]:
+        """Softmax (C, h, w) float32 of one BGR uint8 image."""
+        img = check_image(image_bgr, who=self.name)
+        out = self._run(self.prep.prepare(img))
+        return np.ascontiguousarray(out[0], dtype=np.float32)
+
+    def _run(self, x: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:  # pragma: no cover
+        raise NotImplementedError
+
+    def segment(self, frame: Frame) -> Segmentation:
+        """Segment `frame.image` (BGR uint8)."""
+        if frame.image is None:
+            raise SegmentationError(f"{self.name}: this frame carries no image")
+        probs = self.probs(frame.image)
+        return Segmentation(probs, frame.camera.resized(probs.shape[2], probs.shape[1]))
+
+
+class SegformerSegmenter(_ModelSegmenter):
+    """SegformerForSemanticSegmentation from a local `save_pretrained` folder.
+
+    fp16 on CUDA when a GPU is present, float32 on the CPU with `threads` torch threads.
+
+    Raises:
+        SegmentationError: no such folder, not a SegFormer checkpoint, not 20 labels.
+    """
+
+    name = "segformer"
+
+    def __init__(self, folder: str | Path, *, threads: int = 2, device: str = "auto") -> None:
+        import torch
+
+        p = Path(folder)
+        if not (p / "config.json").is_file():
+            raise SegmentationError(
+                f"segformer: no checkpoint at {p} "
+                "(expected a save_pretrained folder with config.json)"
+            )
+        self.prep = Preprocessing.load(p)
+        try:
+            with quiet_hf():
+                from transformers import SegformerForSemanticSegmentation
+
+                model = SegformerForSemanticSegmentation.from_pretrained(str(p))
+        except Exception as err:  # transformers raises many types for a bad folder
+            msg = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+            raise SegmentationError(f"segformer: cannot load {p}: {msg}") from err
+        self.prep.check_labels(int(model.config.num_labels or 0), who=f"segformer: {p}")
+        if device == "auto":
+            device = "cuda" if torch.cuda.is_available() else "cpu"
+        self.device = torch.device(device)
+        self.dtype = torch.float16 if self.device.type == "cuda" else torch.float32
+        if self.device.type == "cpu":
+            torch.set_num_threads(threads)
+        self.model: Any = typing.cast(Any, model).to(self.device, self.dtype).eval()
+        self.path = p
+
+    def _run(self, x: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
+        import torch
+
+        with torch.inference_mode():
+            t = torch.from_numpy(x).to(self.device, self.dtype)
+            logits = self.model(pixel_values=t).logits.float()
+            return torch.softmax(logits, dim=1).cpu().numpy()
+
+
+def _providers(available: list[str]) -> list[str]:
+    order = ("TensorrtExecutionProvider", "CUDAExecutionProvider", "CPUExecutionProvider")
+    return [p for p in order if p in available] or available
+
+
+class OnnxSegmenter(_ModelSegmenter):
+    """An ONNX export (`pixel_values` -> `probs`, softmax in the graph) through onnxruntime.
+
+    TensorRT and CUDA execution providers are used when present, else the CPU one with `threads`.
+
+    Raises:
+        SegmentationError: no such file, not an ONNX model, not 20 output classes.
+    """
+
+    name = "onnx"
+
+    def __init__(self, path: str | Path, *, threads: int = 2) -> None:
+        import onnxruntime as ort
+
+        p = Path(path)
+        if p.is_dir():
+            p = p / ONNX_FILE
+        if not p.is_file():
+            raise SegmentationError(f"onnx: no model at {p}")
+        self.prep = Preprocessing.load(p.parent)
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = threads
+        so.inter_op_num_threads = 1
+        so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        so.log_severity_level = 3
+        try:
+            self.session = ort.InferenceSession(
+                str(p), so, providers=_providers(ort.get_available_providers())
+            )
+        except Exception as err:  # onnxruntime raises its own exception types
+            msg = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+            raise SegmentationError(f"onnx: cannot load {p}: {msg}") from err
+        inputs = self.session.get_inputs()
+        outputs = self.session.get_outputs()
+        if len(inputs) != 1 or len(inputs[0].shape) != 4:
+            raise SegmentationError(f"onnx: {p} must take one (N, 3, H, W) input")
+        self.input_name = inputs[0].name
+        channels: Any = outputs[0].shape[1] if len(outputs[0].shape) == 4 else None
+        if not isinstance(channels, int):
+            probe = np.zeros((1, 3, 64, 64), dtype=np.float32)
+            channels = int(self.session.run(None, {self.input_name: probe})[0].shape[1])
+        self.prep.check_labels(channels, who=f"onnx: {p}")
+        self.path = p
+
+    def _run(self, x: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
+        out = self.session.run(None, {self.input_name: x})[0]
+        return np.asarray(out, dtype=np.float32)

@@ -1,0 +1,103 @@
+"""`safeland bench segmentation`: latency of each backend per input size, on this machine."""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..camera import PinholeCamera
+from ..classes import NUM_CLASSES
+from ..errors import SegmentationError
+
+__all__ = ["bench_segmentation"]
+
+
+def _frame(width_px: int, height_px: int, rng: np.random.Generator) -> Any:
+    from ..pipeline import Frame
+
+    cam = PinholeCamera.from_hfov(width_px, height_px, 60.0)
+    image = rng.integers(0, 256, (height_px, width_px, 3), dtype=np.uint8)
+    truth = rng.integers(0, NUM_CLASSES, (height_px, width_px), dtype=np.uint8)
+    T = np.eye(4)
+    T[2, 3] = 20.0
+    return Frame(0, cam, T, 20.0, image=image, truth_classes=truth)
+
+
+def _time(fn: Callable[[], Any], repeats: int, warmup: int) -> dict[str, float]:
+    for _ in range(warmup):
+        fn()
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        ts.append((time.perf_counter() - t0) * 1e3)
+    a = np.asarray(ts)
+    return {
+        "p50_ms": round(float(np.percentile(a, 50)), 2),
+        "p90_ms": round(float(np.percentile(a, 90)), 2),
+        "runs": repeats,
+    }
+
+
+def bench_segmentation(
+    *,
+    sizes: Sequence[tuple[int, int]] = ((512, 512), (640, 480)),
+    backends: Sequence[str] = ("onnx", "segformer", "truth"),
+    model: str | Path | None = None,
+    repeats: int = 30,
+    warmup: int = 3,
+    threads: int = 2,
+) -> dict[str, Any]:
+    """Time `segment(frame)` (preprocessing + network + softmax) per backend and input size.
+
+    "onnx" and "segformer" run the shipped model (or the model folder `model`) through onnxruntime
+    and torch; "truth" is the simulator's one-hot downsampling. The 1-minute load average goes
+    with the figures: this machine is shared, so timings are noisy.
+
+    Returns:
+        `{"segmentation": {backend: {"WxH": {"p50_ms", "p90_ms", "runs"}}},
+        "segmentation_context": {...}}`
+    """
+    from ..config import SegmentationConfig
+    from .backends import shipped_model_dir
+    from .factory import make_segmenter
+
+    folder = Path(model) if model else shipped_model_dir()
+    rng = np.random.default_rng(0)
+    frames = {f"{w}x{h}": _frame(w, h, rng) for w, h in sizes}
+    out: dict[str, dict[str, Any]] = {}
+    load_before = os.getloadavg()[0]
+    input_px: dict[str, dict[str, list[int]]] = {}
+    for name in backends:
+        if name == "truth":
+            cfg = SegmentationConfig(backend="truth", threads=threads)
+        elif name in ("onnx", "segformer"):
+            cfg = SegmentationConfig(backend=name, model_path=str(folder), threads=threads)
+        else:
+            raise SegmentationError(f"bench segmentation: unknown backend {name!r}")
+        seg = make_segmenter(cfg)
+        out[name] = {}
+        for key, frame in frames.items():
+
+            def once(s: Any = seg, f: Any = frame) -> Any:
+                return s.segment(f)
+
+            out[name][key] = _time(once, repeats, warmup)
+            prep: Any = getattr(seg, "prep", None)
+            if prep is not None:
+                w, h = prep.input_size(frame.camera.width_px, frame.camera.height_px)
+                input_px.setdefault(name, {})[key] = [w, h]
+    ctx = {
+        "threads": threads,
+        "cpu_count": os.cpu_count(),
+        "load_avg_1m_before": round(load_before, 2),
+        "load_avg_1m_after": round(os.getloadavg()[0], 2),
+        "model": str(folder),
+        "network_input_px": input_px,
+    }
+    return {"segmentation": out, "segmentation_context": ctx}

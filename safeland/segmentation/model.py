@@ -1,0 +1,176 @@
+"""The SegFormer models SafeLand builds, saves and exports (torch, transformers imported lazily)."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+from pathlib import Path
+from typing import Any
+
+from ..classes import CLASS_NAMES, NUM_CLASSES
+from ..errors import SegmentationError
+from .preprocess import Preprocessing
+
+__all__ = [
+    "ARCHITECTURES",
+    "ONNX_FILE",
+    "SoftmaxModel",
+    "build_segformer",
+    "export_onnx",
+    "quiet_hf",
+    "save_model_folder",
+]
+
+#: File name of the ONNX export inside a model folder.
+ONNX_FILE = "model.onnx"
+
+#: SegformerConfig keyword sets by name. "safeland-tiny" is the shipped model: a MiT with
+#: hidden sizes 16/32/80/128, one block in the 1/4 stage and a 1/16 key reduction there (the
+#: 1/4-resolution attention dominated the latency), decoder width 32: about 1.0 M parameters.
+ARCHITECTURES: dict[str, dict[str, Any]] = {
+    "safeland-tiny": {
+        "hidden_sizes": [16, 32, 80, 128],
+        "depths": [1, 2, 2, 2],
+        "num_attention_heads": [1, 2, 5, 8],
+        "sr_ratios": [16, 8, 2, 1],
+        "decoder_hidden_size": 32,
+    },
+    # a minimal one for the tests (about 20 k parameters)
+    "test-micro": {
+        "hidden_sizes": [8, 8, 16, 16],
+        "depths": [1, 1, 1, 1],
+        "num_attention_heads": [1, 1, 1, 1],
+        "sr_ratios": [8, 4, 2, 1],
+        "decoder_hidden_size": 8,
+    },
+    # MiT-B0 / MiT-B3 sizes, for speed comparisons only
+    "mit-b0": {
+        "hidden_sizes": [32, 64, 160, 256],
+        "depths": [2, 2, 2, 2],
+        "num_attention_heads": [1, 2, 5, 8],
+        "decoder_hidden_size": 256,
+    },
+    "mit-b3": {
+        "hidden_sizes": [64, 128, 320, 512],
+        "depths": [3, 4, 18, 3],
+        "num_attention_heads": [1, 2, 5, 8],
+        "decoder_hidden_size": 768,
+    },
+}
+
+
+@contextlib.contextmanager
+def quiet_hf() -> Any:
+    """Silence transformers' progress bars and log chatter on stderr (save/from_pretrained)."""
+    os.environ.setdefault("HF_HUB_DISABLE_PROGRESS_BARS", "1")
+    os.environ.setdefault("TRANSFORMERS_VERBOSITY", "error")
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    from transformers.utils import logging as hf_logging
+
+    level = hf_logging.get_verbosity()
+    hf_logging.set_verbosity_error()
+    hf_logging.disable_progress_bar()
+    try:
+        with contextlib.redirect_stderr(io.StringIO()):
+            yield
+    finally:
+        hf_logging.set_verbosity(level)
+
+
+def build_segformer(arch: str = "safeland-tiny", *, num_labels: int = NUM_CLASSES) -> Any:
+    """A randomly initialised SegformerForSemanticSegmentation of a named architecture."""
+    from transformers import SegformerConfig, SegformerForSemanticSegmentation
+
+    if arch not in ARCHITECTURES:
+        raise SegmentationError(f"unknown architecture {arch!r}; one of {', '.join(ARCHITECTURES)}")
+    names = CLASS_NAMES if num_labels == NUM_CLASSES else tuple(f"c{i}" for i in range(num_labels))
+    cfg = SegformerConfig(  # type: ignore[call-arg]
+        num_labels=num_labels,
+        id2label=dict(enumerate(names)),
+        label2id={n: i for i, n in enumerate(names)},
+        semantic_loss_ignore_index=255,
+        **ARCHITECTURES[arch],
+    )
+    return SegformerForSemanticSegmentation(cfg)
+
+
+def _softmax_module() -> Any:
+    import torch
+
+    class _SoftmaxModel(torch.nn.Module):
+        """pixel_values (N, 3, H, W) -> probs (N, C, H/4, W/4): the softmax, inside the graph."""
+
+        def __init__(self, model: Any) -> None:
+            super().__init__()
+            self.model = model
+
+        def forward(self, pixel_values: torch.Tensor) -> torch.Tensor:
+            logits = self.model(pixel_values=pixel_values).logits
+            # explicit softmax over channels: onnxruntime's axis-1 Softmax on NCHW transposes
+            e = torch.exp(logits - logits.amax(dim=1, keepdim=True))
+            return e / e.sum(dim=1, keepdim=True)
+
+    return _SoftmaxModel
+
+
+def SoftmaxModel(model: Any) -> Any:  # noqa: N802 - a class factory (torch imported lazily)
+    """Wrap a SegFormer so it returns the softmax over classes at 1/4 resolution."""
+    return _softmax_module()(model)
+
+
+def export_onnx(model: Any, path: str | Path, *, height_px: int = 352, width_px: int = 640) -> Path:
+    """Export `model` (a SegFormer) as ONNX with the softmax in the graph and dynamic H, W.
+
+    Uses the legacy TorchScript exporter (no onnxscript here). That exporter restores the module's
+    previous train/eval mode afterwards, so the model is put back in eval mode explicitly.
+    """
+    import torch
+
+    p = Path(path)
+    was_training = model.training
+    wrapped = SoftmaxModel(model).eval()
+    x = torch.zeros(1, 3, height_px, width_px)
+    with torch.no_grad(), contextlib.redirect_stderr(io.StringIO()):
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            torch.onnx.export(
+                wrapped,
+                (x,),
+                str(p),
+                input_names=["pixel_values"],
+                output_names=["probs"],
+                dynamic_axes={"pixel_values": {0: "n", 2: "h", 3: "w"}, "probs": {0: "n"}},
+                opset_version=17,
+                dynamo=False,
+            )
+    # the exporter puts the module back in its previous mode; say which one explicitly
+    model.train(was_training)
+    return p
+
+
+def save_model_folder(
+    model: Any,
+    folder: str | Path,
+    prep: Preprocessing,
+    *,
+    fp16: bool = True,
+    onnx: bool = True,
+) -> Path:
+    """Write a model folder: save_pretrained (config.json + model.safetensors), the preprocessing
+    JSON and, with `onnx`, model.onnx (fp32). `fp16` halves the safetensors file."""
+    import copy
+
+    out = Path(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    m = copy.deepcopy(model).eval()
+    if onnx:
+        export_onnx(m, out / ONNX_FILE)
+    if fp16:
+        m = m.half()
+    with quiet_hf():
+        m.save_pretrained(str(out), safe_serialization=True)
+    prep.save(out)
+    return out

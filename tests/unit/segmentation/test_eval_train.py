@@ -1,0 +1,138 @@
+"""eval-segmenter on real pairs, the confusion matrix, and a short resumable training run."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from safeland.classes import Cls
+from safeland.cli import main
+from safeland.segmentation.data import iter_folder
+from safeland.segmentation.evaluate import ConfusionMatrix, upsample_argmax
+from safeland.segmentation.labels import IGNORE
+
+
+def test_confusion_matrix_scores() -> None:
+    t = np.array([[4, 4, 9, 9], [0, 0, IGNORE, 9]], np.uint8)
+    p = np.array([[4, 4, 9, 4], [0, 9, 0, 9]], np.uint8)
+    cm = ConfusionMatrix()
+    cm.add(t, p)
+    s = cm.summary()
+    # grass: tp 2, fn 0, fp 1 -> 2/3; person: tp 2, fn 1, fp 1 -> 2/4; road: tp 1, fn 1 -> 1/2
+    assert s["per_class"] == {"road": 50.0, "grass": 66.67, "person": 50.0}
+    assert s["miou"] == pytest.approx((50 + 200 / 3 + 50) / 3, abs=0.01)
+    assert s["pixel_accuracy"] == pytest.approx(5 / 7 * 100, abs=0.01)
+    assert s["person_recall"] == pytest.approx(200 / 3, abs=0.01)
+    assert s["scored_pixels"] == 7
+
+
+def test_upsample_argmax_keeps_the_layout() -> None:
+    probs = np.zeros((20, 2, 2), np.float32)
+    probs[Cls.GRASS, 0, 0] = probs[Cls.ROAD, 0, 1] = probs[Cls.PERSON, 1, :] = 1.0
+    ids = upsample_argmax(probs, 8, 8)
+    assert ids.shape == (8, 8)
+    assert ids[0, 0] == Cls.GRASS and ids[0, 7] == Cls.ROAD and ids[7, 3] == Cls.PERSON
+
+
+def test_real_pairs_load_with_unified_labels(two_pairs: Path) -> None:
+    items = list(iter_folder(two_pairs))
+    assert [it.name.split("/")[0] for it in items] == ["aeroscapes_seq7", "graz_seq6"]
+    for it in items:
+        assert it.image.dtype == np.uint8 and it.image.shape[:2] == it.labels.shape
+        vals = set(np.unique(it.labels).tolist())
+        assert vals <= set(range(20)) | {IGNORE}
+    aero, graz = (set(np.unique(it.labels).tolist()) for it in items)
+    # Aeroscapes has no grass / tree labels (its vegetation is ignored); TU Graz has trees
+    assert not aero & {Cls.GRASS, Cls.TREE} and Cls.TREE in graz
+    assert Cls.PERSON in aero and Cls.PERSON in graz
+
+
+def test_eval_segmenter_on_two_real_pairs(
+    two_pairs: Path, tiny_folder: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "scores.json"
+    rc = main(["eval-segmenter", str(two_pairs), "--model", str(tiny_folder), "--json", str(out)])
+    assert rc == 0
+    res = json.loads(out.read_text())
+    assert res["images"] == 2
+    assert res["backend"] == "onnx"
+    assert 0.0 <= res["miou"] <= 100.0 and 0.0 <= res["pixel_accuracy"] <= 100.0
+    assert set(res["sequences"]) == {"aeroscapes_seq7", "graz_seq6"}
+    assert "person" in res["per_class"]  # both frames show people
+    assert all(0.0 <= v <= 100.0 for v in res["per_class"].values())
+    # the torch backend scores the same folder the same way
+    out2 = tmp_path / "scores2.json"
+    assert (
+        main(
+            [
+                "eval-segmenter",
+                str(two_pairs),
+                "--model",
+                str(tiny_folder),
+                "--backend",
+                "segformer",
+                "--json",
+                str(out2),
+            ]
+        )
+        == 0
+    )
+    res2 = json.loads(out2.read_text())
+    assert res2["backend"] == "segformer"
+    assert res2["pixel_accuracy"] == pytest.approx(res["pixel_accuracy"], abs=0.05)
+    assert "mIoU" in capsys.readouterr().out
+
+
+def test_eval_segmenter_bad_input_is_one_line(
+    tmp_path: Path, tiny_folder: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["eval-segmenter", str(tmp_path / "missing")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("safeland: error:") and "no such folder" in err and "\n" not in err
+    (tmp_path / "empty").mkdir()
+    assert main(["eval-segmenter", str(tmp_path / "empty"), "--model", str(tiny_folder)]) == 2
+    assert "no labelled sequence" in capsys.readouterr().err
+    assert main(["eval-segmenter", str(tmp_path / "empty"), "--model", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "no labelled sequence" in err or "no checkpoint" in err
+
+
+def test_train_segmenter_resumes(
+    two_pairs: Path, aerial_root: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    data = tmp_path / "data"
+    shutil.copytree(two_pairs, data)
+    out = tmp_path / "run"
+    args = [
+        "train-segmenter",
+        "--data",
+        str(data),
+        "--out",
+        str(out),
+        "--arch",
+        "test-micro",
+        "--batch",
+        "2",
+        "--crop",
+        "96",
+        "--holdout",
+        "graz_seq6",
+    ]
+    assert main([*args, "--minutes", "0.02"]) == 0
+    rec = json.loads((out / "train_record.json").read_text())
+    assert rec["train_images"] == {"real": 1, "sim": 0}
+    assert rec["holdout"]["images"] == 1
+    steps = rec["steps"]
+    assert steps >= 1
+    for f in ("config.json", "model.safetensors", "model.onnx", "safeland_preprocessing.json"):
+        assert (out / "model" / f).is_file()
+    capsys.readouterr()
+    assert main([*args, "--minutes", "0.04"]) == 0
+    assert "resumed" in capsys.readouterr().err
+    rec2 = json.loads((out / "train_record.json").read_text())
+    assert rec2["steps"] > steps
+    assert main(["eval-segmenter", str(data), "--model", str(out / "model")]) == 0
