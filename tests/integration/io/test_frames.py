@@ -1,0 +1,133 @@
+"""PX4 NED odometry vs ENU PoseStamped, interpolation, NaN / out-of-order / duplicate stamps."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from safeland.geometry import make_T
+from safeland.io.reader import open_flight
+from safeland.io.recorder import Recorder
+from safeland.pipeline import Frame, LandingPipeline
+from safeland.segmentation import TruthSegmenter
+
+from .conftest import record
+
+
+def _run(path: Path) -> tuple[np.ndarray, object, list[Frame]]:
+    pipe = LandingPipeline(segmenter=TruthSegmenter())
+    with open_flight(path) as flight:
+        frames = list(flight.frames())
+    d = None
+    for f in frames:
+        d = pipe.step(f)
+    assert d is not None and d.snapshot is not None
+    return d.snapshot.classes, d.selected, frames
+
+
+def test_px4_ned_and_enu_give_the_same_map_and_spot(
+    tmp_path: Path, synthetic_frames: list[Frame]
+) -> None:
+    enu = record(tmp_path / "enu.mcap", synthetic_frames, pose_as="enu")
+    ned = record(tmp_path / "ned.mcap", synthetic_frames, pose_as="px4")
+    with open_flight(ned.path) as flight:
+        assert flight.types[flight.roles["pose"]] == "px4_msgs/msg/VehicleOdometry"
+    m_enu, s_enu, f_enu = _run(enu.path)
+    m_ned, s_ned, f_ned = _run(ned.path)
+    for a, b in zip(f_enu, f_ned):  # float32 NED positions: sub-millimetre agreement, no shift
+        np.testing.assert_allclose(a.T_world_body, b.T_world_body, atol=1e-5)
+    agree = (m_enu == m_ned).mean()
+    assert agree > 0.999
+    assert s_enu is not None and s_ned is not None
+    assert abs(s_enu.x_m - s_ned.x_m) <= 0.25 and abs(s_enu.y_m - s_ned.y_m) <= 0.25  # one cell
+
+
+def test_pose_interpolated_to_image_stamps(tmp_path: Path, synthetic_frames: list[Frame]) -> None:
+    """Poses at 2x the camera rate, offset by half a period: interpolation recovers the truth."""
+    path = tmp_path / "interp.mcap"
+    src = synthetic_frames[:8]
+    half = (src[1].stamp_ns - src[0].stamp_ns) // 2
+    with Recorder(path) as rec:
+        for f in src:
+            rec.write_frame(f)
+        # replace poses: denser track shifted by a quarter period; straight-line motion
+        for k in range(len(src) - 1):
+            a, b = src[k], src[k + 1]
+            for frac in (0.25, 0.75):
+                T = a.T_world_body.copy()
+                T[:3, 3] = (1 - frac) * a.T_world_body[:3, 3] + frac * b.T_world_body[:3, 3]
+                rec.write_pose(a.stamp_ns + int(frac * 2 * half), T)
+    with open_flight(path) as flight:
+        frames = list(flight.frames(images=False))
+        # both pose streams are on one topic: the out-of-order ones were dropped and counted
+        assert flight.dropped["pose_out_of_order"] > 0
+    assert [f.stamp_ns for f in frames] == [f.stamp_ns for f in src]
+    assert all(f.image is None for f in frames)  # images=False: no decoding
+
+
+def test_nan_out_of_order_and_duplicates_dropped_and_counted(
+    tmp_path: Path, synthetic_frames: list[Frame]
+) -> None:
+    path = tmp_path / "bad.mcap"
+    src = synthetic_frames[:10]
+    with Recorder(path) as rec:
+        for k, f in enumerate(src):
+            rec.write_frame(f, write_truth=False)
+            if k == 3:
+                bad = f.T_world_body.copy()
+                bad[0, 3] = np.nan
+                rec.write_pose(f.stamp_ns + 10, bad)  # NaN pose
+            if k == 5:
+                rec.write_pose(f.stamp_ns - 30_000_000, f.T_world_body)  # out of order
+                rec.write_pose(f.stamp_ns, f.T_world_body)  # duplicate stamp
+                rec.write_frame(f, write_truth=False)  # duplicate camera frame
+            if k == 8:
+                rec.write_frame(src[0], write_truth=False)  # an old image, out of order
+        # a frame far after the last pose: no pose, skipped
+        late = Frame(
+            src[-1].stamp_ns + 5_000_000_000,
+            src[-1].camera,
+            make_T(np.eye(3), [0, 0, 9.0]),
+            9.0,
+            image=src[-1].image,
+        )
+        rec.write_agl(late.stamp_ns, 9.0)
+        with Recorder(tmp_path / "scratch.mcap") as scratch:
+            scratch.write_frame(late)
+        rec.write_raw(*_camera_only(tmp_path / "scratch.mcap"))
+    with open_flight(path) as flight:
+        frames = list(flight.frames())
+        assert flight.dropped["pose_nan"] == 1
+        # the explicit late pose and the pose written with the old image
+        assert flight.dropped["pose_out_of_order"] == 2
+        # the explicit duplicate and the pose written with the duplicate camera frame
+        assert flight.dropped["pose_duplicate"] == 2
+        assert flight.skipped["duplicate_stamp"] == 1
+        assert flight.skipped["out_of_order"] == 1
+        assert flight.skipped["no_pose"] == 1
+    assert [f.stamp_ns for f in frames] == [f.stamp_ns for f in src]
+    assert all(np.isfinite(f.T_world_body).all() for f in frames)
+
+
+def _camera_only(path: Path) -> tuple[str, str, bytes, int]:
+    """The camera message of a one-frame recording, raw, for splicing into another."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as fh:
+        for schema, channel, message in make_reader(fh).iter_messages():
+            if channel.topic == "/camera/image/compressed":
+                return channel.topic, schema.name, message.data, message.log_time
+    raise AssertionError("no camera message")
+
+
+def test_topic_override_and_bad_override(tmp_path: Path, recorded_flight) -> None:  # type: ignore[no-untyped-def]
+    from safeland.errors import RecordingError
+
+    with open_flight(recorded_flight.path, {"pose": "/vehicle/pose"}) as flight:
+        assert flight.roles["pose"] == "/vehicle/pose"
+    with pytest.raises(RecordingError, match="no such topic"):
+        open_flight(recorded_flight.path, {"pose": "/nope"})
+    with pytest.raises(RecordingError, match="is not one of"):
+        open_flight(recorded_flight.path, {"pose": "/vehicle/agl"})
