@@ -9,6 +9,8 @@ from __future__ import annotations
 COMMAND_MODULES: tuple[str, ...] = (
     "safeland.commands.config_cmd",
     "safeland.commands.bench_cmd",
+    "safeland.commands.sim_cmd",
+    "safeland.commands.campaign_cmd",
     "safeland.commands.demo_cmd",
     "safeland.commands.segmentation_cmd",
     "safeland.commands.process_cmd",
