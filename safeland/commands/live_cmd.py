@@ -75,6 +75,33 @@ def _segmenter(cfg: Any, has_truth: bool, log: Any) -> Any:
     return make_segmenter(seg_cfg)
 
 
+def _warm_up(cfg: Any) -> None:
+    """One throwaway frame through a pipeline, so the map kernels are compiled before the
+    first live frame (the first fuse otherwise stalls the loop for a second)."""
+    import numpy as np
+
+    from ..camera import PinholeCamera
+    from ..classes import Cls
+    from ..geometry import make_T
+    from ..pipeline import Frame, LandingPipeline
+
+    cam = PinholeCamera.from_hfov(160, 120, cfg.camera.hfov_deg)
+    probs = np.zeros((20, 120, 160), np.float32)
+    probs[int(Cls.GRASS)] = 1.0
+    pipe = LandingPipeline(cfg)
+    for i in range(2):
+        pipe.step(
+            Frame(
+                stamp_ns=i * 100_000_000,
+                camera=cam,
+                T_world_body=make_T(np.eye(3), [0.3 * i, 0.0, 15.0]),
+                agl_m=15.0,
+                softmax=probs,
+                softmax_camera=cam,
+            )
+        )
+
+
 def run(args: argparse.Namespace) -> int:
     """Connect, run the live loop, clean up, report."""
     from ..behavior import LandingTree
@@ -98,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
 
     with contextlib.suppress(ValueError):  # not in the main thread (tests calling main())
         signal.signal(signal.SIGTERM, _stop)
+    _warm_up(cfg)
     link = MavlinkLink(args.mavlink, autopilot=args.autopilot)
     camera = None
     recorder = None

@@ -15,6 +15,7 @@ HOLD. Every guard change, link event and command sent (with its ACK) is logged a
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import queue
 import sys
@@ -153,6 +154,7 @@ class LiveLoop:
         self._last_tel_rx = 0.0
         self._last_sent: dict[str, Any] | None = None
         self._last_phase: Phase | None = None
+        self._recorded_phase: Phase | None = None
         self.latest_decision: Decision | None = None
         self.events: list[dict[str, Any]] = []
         link.add_listener(self._wake.set)
@@ -210,16 +212,23 @@ class LiveLoop:
         self._last_frame_rx_s = cf.rx_s
         tel = self.link.telemetry()
         frame = self._frame(cf, tel)
+        t0 = time.perf_counter()
+        # segmentation is stateless: run it outside the lock so telemetry ticks do not wait on it
+        seg_ms = 0.0
+        if frame.softmax is None and np.all(np.isfinite(frame.T_world_body)):
+            seg = self.pipeline.segment(frame)
+            seg_ms = (time.perf_counter() - t0) * 1e3
+            frame = dataclasses.replace(frame, softmax=seg.probs, softmax_camera=seg.camera)
         with self._lock:
-            t0 = time.perf_counter()
             self._deliver_ops()
             decision = self.pipeline.step(frame)
+            decision.timings_ms["segment"] = seg_ms
             self._step_ms.append((time.perf_counter() - t0) * 1e3)
             self._frames += 1
             link_state = self.link.state()
             self._update_guard(decision, tel, link_state, perceived=decision.perceived)
             self._act(decision, tel, link_state)
-            self._record_frame(frame, decision, cf)
+        self._record_frame(frame, decision, cf)  # JPEG encoding outside the lock
         return LiveTick(
             frame,
             decision,
@@ -409,9 +418,8 @@ class LiveLoop:
     # ----------------------------------------------------------------- recording
 
     def _record_event(self, ev: Event) -> None:
+        # the recorder writes the tree's events with their decision (write_decision)
         self.events.append({"source": "tree", **ev.to_json()})
-        if self.recorder is not None:
-            self.recorder.write_event(ev)
 
     def _record_frame(self, frame: Frame, decision: Decision, cf: CameraFrame) -> None:
         rec = self.recorder
@@ -431,6 +439,9 @@ class LiveLoop:
             rec.write_pose(decision.stamp_ns, tel.T_world_body)
         if tel.agl_m is not None:
             rec.write_agl(decision.stamp_ns, tel.agl_m)
+        if decision.events or decision.phase != self._recorded_phase:
+            rec.write_decision(decision)  # state, events, setpoint of telemetry ticks that matter
+            self._recorded_phase = decision.phase
 
 
 def run_headless(

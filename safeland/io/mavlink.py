@@ -579,8 +579,12 @@ class MavlinkLink:
             return self._fuser.update(msg, now, stamp_ns)
         if mtype == "COMMAND_ACK":
             target = getattr(msg, "target_system", 0)
-            if target not in (0, self.source_system):
-                return False  # another GCS's ACK
+            target_comp = getattr(msg, "target_component", 0)
+            if target not in (0, self.source_system) or target_comp not in (
+                0,
+                self.source_component,
+            ):
+                return False  # another GCS's ACK (MAVProxy shares our system id 255)
             rec = self._tracker.on_ack(int(msg.command), int(msg.result), now, stamp_ns)
             if rec is not None:
                 self._on_ack(rec, now)

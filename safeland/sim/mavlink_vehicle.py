@@ -181,7 +181,7 @@ class MavlinkVehicle:
         scene: str = "industrial",
         start_alt_m: float = 20.0,
         n_people: int = 3,
-        people_spread_m: float = 12.0,
+        people_spread_m: float = 6.0,
         model: VehicleModel | None = None,
         people: PeopleModel | None = None,
         system_id: int = 1,
@@ -232,6 +232,8 @@ class MavlinkVehicle:
         self._setpoint_rx: deque[float] = deque(maxlen=200)
         self.counts = {"setpoints": 0, "setpoints_ignored": 0, "commands": 0, "bad": 0}
         self.modes_seen: list[str] = [self.mode_name]
+        #: MAVLink versions of the packets received (1, 2)
+        self.rx_versions: set[int] = set()
         self._landed_since: float | None = None
         self._prev_p: npt.NDArray[np.float64] = np.asarray(self.model.T_world_body)[:3, 3].copy()
         self.velocity_enu = np.zeros(3)
@@ -368,6 +370,8 @@ class MavlinkVehicle:
         if mtype == "BAD_DATA" or mtype.startswith("UNKNOWN_"):
             self.counts["bad"] += 1
             return
+        buf = msg.get_msgbuf()
+        self.rx_versions.add(2 if buf and buf[0] == 0xFD else 1)
         if mtype == "SET_POSITION_TARGET_LOCAL_NED":
             self._on_setpoint(msg, now)
         elif mtype == "COMMAND_LONG":
