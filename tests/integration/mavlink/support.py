@@ -11,7 +11,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +34,11 @@ class Proc:
         self._fh = open(log, "wb")  # noqa: SIM115 - closed in stop()
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         self.popen = subprocess.Popen(
-            args, stdout=self._fh, stderr=subprocess.STDOUT, start_new_session=True, cwd=cwd,
+            args,
+            stdout=self._fh,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+            cwd=cwd,
             env=env,
         )
 
@@ -48,10 +52,8 @@ class Proc:
     def stop(self) -> None:
         """SIGTERM the process group, then SIGKILL after 5 s."""
         if self.popen.poll() is None:
-            try:
+            with suppress(ProcessLookupError):
                 os.killpg(self.popen.pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
             try:
                 self.popen.wait(timeout=5)
             except subprocess.TimeoutExpired:

@@ -76,17 +76,21 @@ def test_garbage_and_bad_crc_are_counted_and_ignored() -> None:
         assert st.garbage == 30 and st.garbage_bytes == garbage_bytes
         # the link is still fine: fresh telemetry, commands still answered
         assert st.connected and lk.telemetry().T_world_body is not None
-        lk.send_command_long(CommandLong(MAV_CMD.SET_MESSAGE_INTERVAL,
-                                         (32.0, 50_000.0, 0, 0, 0, 0, 0), label="probe"))
+        lk.send_command_long(
+            CommandLong(
+                MAV_CMD.SET_MESSAGE_INTERVAL, (32.0, 50_000.0, 0, 0, 0, 0, 0), label="probe"
+            )
+        )
         assert wait_for(lambda: any(a.label == "probe" for a in lk.state().last_acks), 3.0)
         assert [a for a in lk.state().last_acks if a.label == "probe"][0].accepted
 
 
 def test_mavlink1_vehicle_is_understood_and_answered_in_mavlink1() -> None:
     port = free_udp_port()
-    with vehicle(f"udpin:127.0.0.1:{port}", mavlink_version=1) as veh, link(
-        f"udpout:127.0.0.1:{port}"
-    ) as lk:
+    with (
+        vehicle(f"udpin:127.0.0.1:{port}", mavlink_version=1) as veh,
+        link(f"udpout:127.0.0.1:{port}") as lk,
+    ):
         st = lk.connect(5.0)
         assert st.mavlink_version == 1 and st.autopilot == "px4"
         time.sleep(0.1)
@@ -105,8 +109,9 @@ def test_unknown_message_ids_are_ignored() -> None:
         for seq in range(5):
             payload = bytes(range(12))
             msgid = 0xABCDE  # not in any dialect
-            hdr = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, seq, 1, 1,
-                              msgid & 0xFFFF, msgid >> 16)
+            hdr = struct.pack(
+                "<BBBBBBBHB", 0xFD, len(payload), 0, 0, seq, 1, 1, msgid & 0xFFFF, msgid >> 16
+            )
             inj.sendto(hdr + payload + b"\x00\x00", ("127.0.0.1", port))
         inj.close()
         assert wait_for(lambda: lk.state().unknown >= 5, 3.0)
@@ -116,8 +121,7 @@ def test_unknown_message_ids_are_ignored() -> None:
 def test_second_gcs_on_the_link_is_not_the_vehicle_and_its_acks_are_not_ours() -> None:
     port = free_udp_port()
     with vehicle(f"udpin:127.0.0.1:{port}"):
-        other = open_connection(f"udpout:127.0.0.1:{port}", source_system=254,
-                                source_component=190)
+        other = open_connection(f"udpout:127.0.0.1:{port}", source_system=254, source_component=190)
         stop = threading.Event()
         lk_ref: list[MavlinkLink] = []
 
@@ -126,14 +130,18 @@ def test_second_gcs_on_the_link_is_not_the_vehicle_and_its_acks_are_not_ours() -
             while not stop.is_set():
                 other.mav.send(mav2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))
                 # ask the vehicle for AUTO.LOITER: accepted, and the ACK goes to every client
-                other.mav.send(mav2.MAVLink_command_long_message(
-                    1, 1, MAV_CMD.DO_SET_MODE, 0, 1.0, 4.0, 3.0, 0, 0, 0, 0))
+                other.mav.send(
+                    mav2.MAVLink_command_long_message(
+                        1, 1, MAV_CMD.DO_SET_MODE, 0, 1.0, 4.0, 3.0, 0, 0, 0, 0
+                    )
+                )
                 conn = lk_ref[0]._conn if lk_ref else None
                 ours = conn.port.getsockname()[1] if conn is not None else 0
                 if ours:  # its heartbeats also reach our socket, as on a shared radio link
                     other.port.sendto(
                         mav2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(other.mav),
-                        ("127.0.0.1", ours))
+                        ("127.0.0.1", ours),
+                    )
                 n += 1
                 time.sleep(0.05)
                 while other.recv_msg() is not None:
@@ -148,10 +156,14 @@ def test_second_gcs_on_the_link_is_not_the_vehicle_and_its_acks_are_not_ours() -
                 assert st.autopilot == "px4" and st.system_id == 1
                 # OFFBOARD without a setpoint stream: the vehicle rejects OUR request, while it
                 # accepts the other GCS's mode changes; the rejection must be what we record
-                lk.send_command_long(CommandLong(
-                    MAV_CMD.DO_SET_MODE, (1.0, 6.0, 0, 0, 0, 0, 0), label="offboard-probe"))
+                lk.send_command_long(
+                    CommandLong(
+                        MAV_CMD.DO_SET_MODE, (1.0, 6.0, 0, 0, 0, 0, 0), label="offboard-probe"
+                    )
+                )
                 assert wait_for(
-                    lambda: any(a.label == "offboard-probe" for a in lk.state().last_acks), 4.0)
+                    lambda: any(a.label == "offboard-probe" for a in lk.state().last_acks), 4.0
+                )
                 rec = [a for a in lk.state().last_acks if a.label == "offboard-probe"][0]
                 assert rec.result_name == "TEMPORARILY_REJECTED"
                 assert lk.state().foreign > 0
@@ -174,23 +186,33 @@ def test_nan_and_out_of_range_telemetry_gives_no_pose_and_no_agl() -> None:
             ms = int((time.monotonic() - t0) * 1000)
             veh.mav.send(mav2.MAVLink_heartbeat_message(2, 12, 129, 0, 4, 3))
             if phase["bad"]:
-                veh.mav.send(mav2.MAVLink_local_position_ned_message(
-                    ms, math.nan, 0.0, -10.0, 0.0, 0.0, 0.0))
-                veh.mav.send(mav2.MAVLink_local_position_ned_message(
-                    ms, 1e7, 0.0, -10.0, 0.0, 0.0, 0.0))
-                veh.mav.send(mav2.MAVLink_attitude_quaternion_message(
-                    ms, 3.0, 0.0, 0.0, 0.0, 0, 0, 0, [0, 0, 0, 0]))
-                veh.mav.send(mav2.MAVLink_distance_sensor_message(
-                    ms, 20, 4000, 5000, 0, 0, 25, 255))  # beyond max_distance
-                veh.mav.send(mav2.MAVLink_altitude_message(
-                    ms * 1000, 0, 0, 0, 0, 0, math.nan))
+                veh.mav.send(
+                    mav2.MAVLink_local_position_ned_message(ms, math.nan, 0.0, -10.0, 0.0, 0.0, 0.0)
+                )
+                veh.mav.send(
+                    mav2.MAVLink_local_position_ned_message(ms, 1e7, 0.0, -10.0, 0.0, 0.0, 0.0)
+                )
+                veh.mav.send(
+                    mav2.MAVLink_attitude_quaternion_message(
+                        ms, 3.0, 0.0, 0.0, 0.0, 0, 0, 0, [0, 0, 0, 0]
+                    )
+                )
+                veh.mav.send(
+                    mav2.MAVLink_distance_sensor_message(ms, 20, 4000, 5000, 0, 0, 25, 255)
+                )  # beyond max_distance
+                veh.mav.send(mav2.MAVLink_altitude_message(ms * 1000, 0, 0, 0, 0, 0, math.nan))
             else:
-                veh.mav.send(mav2.MAVLink_local_position_ned_message(
-                    ms, 1.0, 2.0, -10.0, 0.0, 0.0, 0.0))
-                veh.mav.send(mav2.MAVLink_attitude_quaternion_message(
-                    ms, 1.0, 0.0, 0.0, 0.0, 0, 0, 0, [0, 0, 0, 0]))
-                veh.mav.send(mav2.MAVLink_distance_sensor_message(
-                    ms, 20, 4000, 1000, 0, 0, 25, 255))
+                veh.mav.send(
+                    mav2.MAVLink_local_position_ned_message(ms, 1.0, 2.0, -10.0, 0.0, 0.0, 0.0)
+                )
+                veh.mav.send(
+                    mav2.MAVLink_attitude_quaternion_message(
+                        ms, 1.0, 0.0, 0.0, 0.0, 0, 0, 0, [0, 0, 0, 0]
+                    )
+                )
+                veh.mav.send(
+                    mav2.MAVLink_distance_sensor_message(ms, 20, 4000, 1000, 0, 0, 25, 255)
+                )
             while veh.recv_msg() is not None:
                 pass
             time.sleep(0.03)
@@ -219,9 +241,10 @@ def test_nan_and_out_of_range_telemetry_gives_no_pose_and_no_agl() -> None:
 def test_vehicle_that_never_answers_is_a_clear_error() -> None:
     port = free_udp_port()
     t0 = time.monotonic()
-    with pytest.raises(LinkError, match="no autopilot HEARTBEAT"), link(
-        f"udpin:127.0.0.1:{port}"
-    ) as lk:
+    with (
+        pytest.raises(LinkError, match="no autopilot HEARTBEAT"),
+        link(f"udpin:127.0.0.1:{port}") as lk,
+    ):
         lk.connect(1.0)
     assert time.monotonic() - t0 < 4.0
 
@@ -230,9 +253,21 @@ def test_vehicle_that_never_answers_is_a_clear_error() -> None:
 def test_cli_exits_2_with_one_line_when_nobody_answers(uri_kind: str) -> None:
     port = free_udp_port()
     r = subprocess.run(
-        [*SAFELAND, "live", "--mavlink", f"{uri_kind}:127.0.0.1:{port}", "--camera", "sim:",
-         "--headless", "--connect-timeout", "1.5"],
-        capture_output=True, text=True, timeout=60, env={**os.environ},
+        [
+            *SAFELAND,
+            "live",
+            "--mavlink",
+            f"{uri_kind}:127.0.0.1:{port}",
+            "--camera",
+            "sim:",
+            "--headless",
+            "--connect-timeout",
+            "1.5",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ},
     )
     assert r.returncode == 2, r.stderr
     lines = [ln for ln in r.stderr.splitlines() if ln.startswith("safeland: error:")]
@@ -256,9 +291,20 @@ def test_cli_exits_2_when_the_vehicle_sends_no_telemetry() -> None:
     t.start()
     try:
         r = subprocess.run(
-            [*SAFELAND, "live", "--mavlink", f"udpout:127.0.0.1:{port}", "--camera", "sim:",
-             "--headless", "--connect-timeout", "2"],
-            capture_output=True, text=True, timeout=60,
+            [
+                *SAFELAND,
+                "live",
+                "--mavlink",
+                f"udpout:127.0.0.1:{port}",
+                "--camera",
+                "sim:",
+                "--headless",
+                "--connect-timeout",
+                "2",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
         )
     finally:
         stop.set()

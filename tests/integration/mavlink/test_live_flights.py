@@ -21,14 +21,41 @@ INTERVENTIONS = ("pause", "abort", "reroute")
 
 
 def _vehicle_args(uri: str, autopilot: str, people: int) -> list[str]:
-    return [*SAFELAND, "sim-vehicle", "--mavlink", uri, "--autopilot", autopilot, "--seed", "0",
-            "--people", str(people), "--start-alt", "20"]
+    return [
+        *SAFELAND,
+        "sim-vehicle",
+        "--mavlink",
+        uri,
+        "--autopilot",
+        autopilot,
+        "--seed",
+        "0",
+        "--people",
+        str(people),
+        "--start-alt",
+        "20",
+    ]
 
 
 def _live_args(uri: str, autopilot: str, tmp: Path) -> list[str]:
-    return [*SAFELAND, "live", "--mavlink", uri, "--camera", "sim:", "--autopilot", autopilot,
-            "--headless", "--exit-when-landed", "--record", str(tmp / "live.mcap"),
-            "--json", str(tmp / "live.json"), "--max-s", "75"]
+    return [
+        *SAFELAND,
+        "live",
+        "--mavlink",
+        uri,
+        "--camera",
+        "sim:",
+        "--autopilot",
+        autopilot,
+        "--headless",
+        "--exit-when-landed",
+        "--record",
+        str(tmp / "live.mcap"),
+        "--json",
+        str(tmp / "live.json"),
+        "--max-s",
+        "75",
+    ]
 
 
 def _fly(procs: Procs, live_args: list[str]) -> tuple[list[dict[str, Any]], dict[str, Any]]:
@@ -36,7 +63,8 @@ def _fly(procs: Procs, live_args: list[str]) -> tuple[list[dict[str, Any]], dict
     rc = live.wait(timeout=90)
     out = live.output()
     assert rc == 0, f"live exited {rc}:\n{out[-3000:]}\n--- vehicle:\n" + "\n".join(
-        p.output()[-1500:] for p in procs.procs if p is not live)
+        p.output()[-1500:] for p in procs.procs if p is not live
+    )
     tmp = procs.tmp
     return read_events(tmp / "live.mcap"), json.loads((tmp / "live.json").read_text())
 
@@ -79,10 +107,19 @@ def test_lands_through_mavproxy(procs: Procs) -> None:
     need(Path(mavproxy).is_file(), "mavproxy.py not installed (make install adds it)")
     a, b = free_udp_port(), free_udp_port()
     procs.start(
-        [sys.executable, mavproxy, f"--master=udpin:127.0.0.1:{a}",
-         f"--out=udpout:127.0.0.1:{b}", "--daemon", "--non-interactive", "--streamrate=-1",
-         "--no-state", "--default-modules=output"],
-        "mavproxy", cwd=procs.tmp,
+        [
+            sys.executable,
+            mavproxy,
+            f"--master=udpin:127.0.0.1:{a}",
+            f"--out=udpout:127.0.0.1:{b}",
+            "--daemon",
+            "--non-interactive",
+            "--streamrate=-1",
+            "--no-state",
+            "--default-modules=output",
+        ],
+        "mavproxy",
+        cwd=procs.tmp,
     )
     procs.start(_vehicle_args(f"udpout:127.0.0.1:{a}", "px4", 1), "vehicle")
     events, summary = _fly(procs, _live_args(f"udpin:127.0.0.1:{b}", "auto", procs.tmp))
