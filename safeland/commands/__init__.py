@@ -16,4 +16,6 @@ COMMAND_MODULES: tuple[str, ...] = (
     "safeland.commands.process_cmd",
     "safeland.commands.live_cmd",
     "safeland.commands.sim_vehicle_cmd",
+    "safeland.commands.report_cmd",
+    "safeland.commands.export_rerun_cmd",
 )
