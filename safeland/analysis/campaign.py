@@ -324,20 +324,16 @@ def campaign_report_html(name: str, c: CampaignMetrics) -> str:
         body += "<p class='note'>No trial landed.</p>"
     body += "<h2>False-positive interventions</h2>"
     if c.fp_per_trial and any(c.fp_per_trial):
-        body += svg.histogram(
-            [float(v) for v in c.fp_per_trial],
-            bins=max(max(c.fp_per_trial) + 1, 2),
-            x_range=(-0.5, max(c.fp_per_trial) + 0.5),
-            x_label="false-positive interventions in a trial",
-            y_label="trials",
-            title="False-positive interventions per trial",
-            height=220,
+        top = max(c.fp_per_trial)
+        labels = [f"{k} in a trial" for k in range(top + 1)]
+        counts = [float(sum(1 for v in c.fp_per_trial if v == k)) for k in range(top + 1)]
+        body += svg.bar_chart(
+            labels, counts, unit="trials", title="Trials by false-positive interventions"
         )
-    else:
-        body += (
-            f"<p class='note'>{c.false_positive_interventions} false-positive interventions "
-            "in total.</p>"
-        )
+    body += (
+        f"<p class='note'>{c.false_positive_interventions} false-positive interventions in "
+        f"total over {c.trials} trials.</p>"
+    )
     body += "<h2>Outcomes</h2>" + table(
         ["outcome", "trials"], sorted(c.outcomes.items()), numeric=(1,)
     )

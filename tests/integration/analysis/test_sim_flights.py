@@ -1,0 +1,96 @@
+"""The report on closed-loop trials (real LandingTree, simulator, recorder) agrees with the
+simulator's own truth monitor: the same intrusions and latencies, the same false positives."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from safeland.analysis.load import load_flight_streams
+from safeland.analysis.metrics import flight_metrics
+from safeland.classes import Cls
+from safeland.config import SafelandConfig, config_from_dict
+from safeland.io.recorder import Recorder
+from safeland.pipeline import Frame
+from safeland.segmentation.base import Segmentation
+from safeland.sim.segmenters import SimTruthSegmenter
+from safeland.sim.trial import ClosedLoop, TrialResult
+
+
+def _config() -> SafelandConfig:
+    return config_from_dict({"camera": {"width_px": 320, "height_px": 240}})
+
+
+class LowBlob:
+    """Truth segmentation plus one false person blob at the image centre on the first `frames`
+    frames below `below_agl_m` (the drone is then over its spot, so the blob is in the zone)."""
+
+    name = "false-blob"
+
+    def __init__(self, *, below_agl_m: float = 8.0, frames: int = 3, size_px: int = 3) -> None:
+        self.inner = SimTruthSegmenter(downsample=4)
+        self.below, self.left, self.size = below_agl_m, frames, size_px
+        self.painted_ns: list[int] = []
+
+    def segment(self, frame: Frame) -> Segmentation:
+        seg = self.inner.segment(frame)
+        if self.left <= 0 or frame.agl_m >= self.below:
+            return seg
+        self.left -= 1
+        probs = seg.probs.copy()
+        _, h, w = probs.shape
+        r0, c0 = h // 2 - self.size // 2, w // 2 - self.size // 2
+        probs[:, r0 : r0 + self.size, c0 : c0 + self.size] = 0.0
+        probs[Cls.PERSON, r0 : r0 + self.size, c0 : c0 + self.size] = 1.0
+        self.painted_ns.append(frame.stamp_ns)
+        return Segmentation(probs, seg.camera)
+
+
+def _record(path: Path, **kw: object) -> TrialResult:
+    with Recorder(path) as rec:
+        loop = ClosedLoop(_config(), altitude_m=20.0, perception_hz=5.0, sink=rec, **kw)  # type: ignore[arg-type]
+        try:
+            return loop.run()
+        finally:
+            loop.close()
+
+
+def test_intrusion_latency_agrees_with_the_truth_monitor(tmp_path: Path) -> None:
+    path = tmp_path / "intruder.mcap"
+    res = _record(path, seed=2, people=4)  # the seed's intruder walks into the zone mid-descent
+    assert len(res.latencies_s) == 1
+    m = flight_metrics(load_flight_streams(path, progress=False), r_safe_m=3.0)
+    answered = [i for i in m.intrusions if i.latency_s is not None]
+    assert len(answered) == 1
+    it = answered[0]
+    sim = [i for i in res.intrusions if i["latency_s"] is not None][0]
+    assert it.response == sim["intervention"]
+    # the monitor samples people at 50 Hz, the recording at 5 Hz (entry interpolated between
+    # frames); our latency also counts the intervention tick's compute time
+    assert it.t_s == pytest.approx(sim["t_enter_s"], abs=0.03)
+    assert it.latency_s == pytest.approx(sim["latency_s"] + it.compute_ms / 1e3, abs=0.03)
+    assert len(m.false_negatives) == res.false_negatives == 0
+    assert len(m.false_positives) == res.false_positive_interventions == 0
+    assert m.outcome == "landed" and res.outcome == "landed"
+
+
+def test_false_blob_costs_one_abort_and_the_report_measures_the_delay(tmp_path: Path) -> None:
+    blob = LowBlob()
+    res_blob = _record(tmp_path / "blob.mcap", seed=4, people=0, segmenter=blob)
+    res_clean = _record(tmp_path / "clean.mcap", seed=4, people=0, segmenter="truth")
+    assert len(blob.painted_ns) == 3
+    assert res_blob.false_positive_interventions == 1  # the simulator's own verdict
+    m = flight_metrics(load_flight_streams(tmp_path / "blob.mcap", progress=False), r_safe_m=3.0)
+    assert m.intrusions == [] and m.false_negatives == []
+    assert len(m.false_positives) == 1
+    fp = m.false_positives[0]
+    assert fp.kind == "intervention" and fp.response == res_blob.interventions[0]["kind"]
+    assert fp.t_s == pytest.approx(res_blob.interventions[0]["t_s"], abs=1e-6)
+    assert fp.seg_frames >= 1 and fp.recovered
+    assert res_blob.time_to_land_s is not None and res_clean.time_to_land_s is not None
+    delay = res_blob.time_to_land_s - res_clean.time_to_land_s
+    assert delay > 1.0
+    assert fp.duration_s == pytest.approx(delay, abs=0.5)
+    clean = flight_metrics(load_flight_streams(tmp_path / "clean.mcap", progress=False))
+    assert clean.false_positives == [] and clean.interventions == []
