@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..config import SafelandConfig
 from ..decision import Decision
 from ..errors import RecordingError, SegmentationError
@@ -65,9 +67,7 @@ def _make_segmenter(
                 f"{flight.path}: no truth segmentation topic (/sim/semantic); "
                 "use --segmenter model or recorded"
             )
-        from ..segmentation.truth import TruthSegmenter
-
-        return mode, TruthSegmenter()
+        return mode, _truth_segmenter()
     if mode == "recorded":
         if "segmentation" not in flight.roles:
             raise RecordingError(
@@ -82,6 +82,18 @@ def _make_segmenter(
     return mode, make_segmenter(
         type(seg_cfg)(backend="model", model_path=seg_cfg.model_path, threads=seg_cfg.threads)
     )
+
+
+def _truth_segmenter() -> Segmenter:
+    """The simulator's truth segmenter (same output as `TruthSegmenter`, one bincount, ~2.5x
+    faster) when the simulator is installed, else `TruthSegmenter`."""
+    try:
+        from ..sim.segmenters import SimTruthSegmenter
+    except ImportError:
+        from ..segmentation.truth import TruthSegmenter
+
+        return TruthSegmenter()
+    return SimTruthSegmenter(downsample=4)
 
 
 @dataclass
@@ -189,8 +201,7 @@ def process_flight(
         }
         tol = cfg.map.cell_m
         n = 0
-        last_phase = None
-        last_spot: dict[str, Any] | None = None
+        telemetry = 0
         frames = flight.frames(
             images=(mode == "model"),
             truth=(mode == "truth"),
@@ -210,9 +221,62 @@ def process_flight(
             file=sys.stderr,
             leave=False,
         )
+        state: dict[str, Any] = {"last_phase": None, "last_spot": None}
+
+        def account(d: Decision) -> None:
+            """Summary bookkeeping and comparison for one decision (frame or telemetry tick)."""
+            t_s = round(flight.t_s(d.stamp_ns), 3)
+            if d.phase != state["last_phase"]:
+                phases.append({"t_s": t_s, "phase": d.phase.value})
+                state["last_phase"] = d.phase
+            sel = d.selected.to_json() if d.selected is not None else None
+            if sel is not None and not _same_spot(sel, state["last_spot"], tol):
+                spots.append({"t_s": t_s, **sel})
+            state["last_spot"] = sel
+            for ev in d.events:
+                if ev.kind in INTERVENTION_KINDS:
+                    interventions.append(
+                        {
+                            "t_s": round(flight.t_s(ev.stamp_ns), 3),
+                            "kind": ev.kind,
+                            "reason": ev.reason,
+                        }
+                    )
+            old = recorded.get(int(d.stamp_ns))
+            if old is None:
+                return
+            cmp["states_compared"] += 1
+            phase_ok = old.get("phase") == d.phase.value
+            spot_ok = _same_spot(old.get("selected"), sel, tol)
+            cmp["phase_mismatches"] += int(not phase_ok)
+            cmp["spot_mismatches"] += int(not spot_ok)
+            if (not phase_ok or not spot_ok) and len(cmp["first"]) < 10:
+                cmp["first"].append(
+                    {
+                        "t_s": t_s,
+                        "recorded_phase": old.get("phase"),
+                        "phase": d.phase.value,
+                        "recorded_selected": old.get("selected"),
+                        "selected": sel,
+                    }
+                )
+
+        pose_t = flight.pose_track.stamps_ns
+        prev_stamp: int | None = None
         try:
             for frame in frames:
                 t0 = time.perf_counter()
+                # telemetry ticks: every pose between the previous frame and this one
+                if prev_stamp is not None:
+                    lo = int(np.searchsorted(pose_t, prev_stamp, side="right"))
+                    hi = int(np.searchsorted(pose_t, frame.stamp_ns, side="left"))
+                    for stamp in pose_t[lo:hi].tolist():
+                        td = pipe.tick(stamp, flight.pose_track.at(stamp), flight.agl_at(stamp))
+                        telemetry += 1
+                        account(td)
+                        if rec is not None:
+                            rec.write_telemetry_decision(td)
+                prev_stamp = frame.stamp_ns
                 d: Decision = pipe.step(frame)
                 t1 = time.perf_counter()
                 tm.pipeline_s += t1 - t0
@@ -223,42 +287,7 @@ def process_flight(
                     tm.write_s += time.perf_counter() - t1
                 n += 1
                 bar.update(1)
-                t_s = round(flight.t_s(d.stamp_ns), 3)
-                if d.phase != last_phase:
-                    phases.append({"t_s": t_s, "phase": d.phase.value})
-                    last_phase = d.phase
-                sel = d.selected.to_json() if d.selected is not None else None
-                if sel is not None and not _same_spot(sel, last_spot, tol):
-                    spots.append({"t_s": t_s, **sel})
-                last_spot = sel
-                for ev in d.events:
-                    if ev.kind in INTERVENTION_KINDS:
-                        interventions.append(
-                            {
-                                "t_s": round(flight.t_s(ev.stamp_ns), 3),
-                                "kind": ev.kind,
-                                "reason": ev.reason,
-                            }
-                        )
-                old = recorded.get(int(d.stamp_ns))
-                if old is not None:
-                    cmp["states_compared"] += 1
-                    phase_ok = old.get("phase") == d.phase.value
-                    spot_ok = _same_spot(old.get("selected"), sel, tol)
-                    if not phase_ok:
-                        cmp["phase_mismatches"] += 1
-                    if not spot_ok:
-                        cmp["spot_mismatches"] += 1
-                    if (not phase_ok or not spot_ok) and len(cmp["first"]) < 10:
-                        cmp["first"].append(
-                            {
-                                "t_s": t_s,
-                                "recorded_phase": old.get("phase"),
-                                "phase": d.phase.value,
-                                "recorded_selected": old.get("selected"),
-                                "selected": sel,
-                            }
-                        )
+                account(d)
         finally:
             bar.close()
             if rec is not None:
@@ -288,6 +317,7 @@ def process_flight(
                 "segmenter": mode,
                 "behavior": type(pipe.behavior).__name__,
                 "bytes": flight.bytes_total,
+                "telemetry_ticks": telemetry,
                 "copied_messages": copier.copied if copier else 0,
                 "not_copied_messages": copier.not_copied if copier else 0,
             },

@@ -234,6 +234,8 @@ class Flight:
         log_min, log_max = None, None
         heavy_types = {"sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage"}
         self._heavy_log: dict[str, list[int]] = {}
+        #: header stamps present per image topic, so pass 2 knows which parts a frame will get
+        self._heavy_stamps: dict[str, set[int]] = {}
         wanted_types = {t for ts in ROLE_TYPES.values() for t in ts} - heavy_types
 
         def want(topic: str, msgtype: str) -> bool:
@@ -246,6 +248,8 @@ class Flight:
                 log_max = m.log_time_ns
             if m.msgtype in heavy_types:
                 self._heavy_log.setdefault(m.topic, []).append(m.log_time_ns)
+                stamp = src.header_stamp_ns(m)
+                self._heavy_stamps.setdefault(m.topic, set()).add(stamp if stamp else m.log_time_ns)
                 continue
             light.setdefault(m.topic, []).append(
                 RawMessage(m.topic, m.msgtype, m.log_time_ns, bytes(m.data), m.conn)
@@ -473,7 +477,7 @@ class Flight:
         segmentation: bool = False,
         require: tuple[str, ...] = (),
         on_message: Callable[[RawMessage], None] | None = None,
-        group_window_s: float = 0.5,
+        max_pending: int = 256,
     ) -> Iterator[Frame]:
         """Yield `Frame`s in stamp order with pose, AGL and intrinsics at each image stamp.
 
@@ -484,7 +488,7 @@ class Flight:
             require: companions a frame must have ("truth", "segmentation"), else it is skipped.
             on_message: called with every raw message of the recording, in storage order
                 (for copying inputs into another recording).
-            group_window_s: log-time window in which a frame's truth and segmentation arrive.
+            max_pending: frames held while waiting for their truth / segmentation, at most.
         """
         self.skipped = Counter()
         self.decode_s = 0.0
@@ -497,18 +501,23 @@ class Flight:
         for need in require:
             if need not in r:
                 raise RecordingError(f"{self.path}: no {need} topic to run on")
-        window_ns = int(group_window_s * 1e9)
+        expected = {role: self._heavy_stamps.get(topic, set()) for topic, role in heavy.items()}
         pending: OrderedDict[int, _Group] = OrderedDict()
         last_stamp: int | None = None
 
         def want(topic: str, msgtype: str) -> bool:
             return on_message is not None or topic in heavy
 
-        def flush(older_than: int | None) -> Iterator[Frame]:
+        def complete(g: _Group) -> bool:
+            return all(r in g.parts for r, st in expected.items() if g.stamp_ns in st)
+
+        def flush(force: bool) -> Iterator[Frame]:
+            """Emit groups from the head while complete (all, at the end; the oldest past the
+            bound), so frames come out in arrival order whatever the storage order of parts."""
             nonlocal last_stamp
             while pending:
                 stamp, g = next(iter(pending.items()))
-                if older_than is not None and g.log_ns >= older_than:
+                if not (force or complete(g) or len(pending) > max_pending):
                     break
                 pending.popitem(last=False)
                 if "camera" not in g.parts:
@@ -537,14 +546,16 @@ class Flight:
             stamp = _stamp_ns(msg.header) or m.log_time_ns
             g = pending.get(stamp)
             if g is None:
+                if role != "camera" and last_stamp is not None and stamp <= last_stamp:
+                    continue  # a companion of a frame already emitted (its duplicate)
                 g = pending[stamp] = _Group(stamp, m.log_time_ns)
-            if role == "camera" and "camera" in g.parts:
-                self.skipped["duplicate_stamp"] += 1
+            if role in g.parts:
+                if role == "camera":
+                    self.skipped["duplicate_stamp"] += 1
                 continue
             g.parts[role] = msg
-            g.log_ns = max(g.log_ns, m.log_time_ns)
-            yield from flush(m.log_time_ns - window_ns)
-        yield from flush(None)
+            yield from flush(False)
+        yield from flush(True)
 
     def _frame(self, g: _Group, *, images: bool, require: tuple[str, ...]) -> Frame | None:
         stamp = g.stamp_ns

@@ -127,6 +127,7 @@ class Recorder:
             ("px4", for tests and PX4-like recordings).
         compression: "zstd" or "none".
         metadata: key/value strings stored in an MCAP metadata record named "safeland".
+        jpeg_quality: default JPEG quality of `write_frame` / `on_tick` camera images.
 
     Raises:
         RecordingError: the file cannot be created.
@@ -142,6 +143,7 @@ class Recorder:
         pose_as: Literal["enu", "px4"] = "enu",
         compression: Literal["zstd", "none"] = "zstd",
         metadata: dict[str, str] | None = None,
+        jpeg_quality: int = 90,
     ) -> None:
         from mcap.writer import CompressionType, Writer
 
@@ -165,6 +167,8 @@ class Recorder:
         self._map_period_ns = int(map_period_s * 1e9)
         self._last_map_ns: int | None = None
         self._pose_as = pose_as
+        self.jpeg_quality = int(jpeg_quality)
+        self._last_phase: str | None = None
         self._closed = False
         self.messages_written = 0
         if metadata:
@@ -281,17 +285,16 @@ class Recorder:
 
     # -- inputs -------------------------------------------------------------------------------
     def write_frame(
-        self, frame: Frame, *, jpeg_quality: int = 90, write_truth: bool = True
+        self, frame: Frame, *, jpeg_quality: int | None = None, write_truth: bool = True
     ) -> None:
         """Camera (JPEG), CameraInfo, pose, AGL, TF and, when present, the truth class ids."""
         import cv2
 
         T = self._ts.types
         s = int(frame.stamp_ns)
+        quality = int(jpeg_quality if jpeg_quality is not None else self.jpeg_quality)
         if frame.image is not None:
-            ok, buf = cv2.imencode(
-                ".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)]
-            )
+            ok, buf = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, quality])
             if not ok:
                 raise RecordingError("recorder: JPEG encoding failed")
             msg = T["sensor_msgs/msg/CompressedImage"](
@@ -424,6 +427,7 @@ class Recorder:
                 self._write("map", self._grid(s, snap), s)
             self._write("spots", self._spots(s, decision), s)
         self._write("state", T["std_msgs/msg/String"](data=json.dumps(decision.state_json())), s)
+        self._last_phase = decision.phase.value
         for ev in decision.events:
             self.write_event(ev)
         cmd = decision.command
@@ -434,6 +438,14 @@ class Recorder:
                 header=self._header(s, WORLD_FRAME), pose=self._pose(cmd.x_m, cmd.y_m, cmd.z_m, q)
             )
             self._write("setpoint", msg, s)
+
+    def write_telemetry_decision(self, decision: Decision) -> None:
+        """A telemetry tick's decision: its events and setpoint; its state on a phase change."""
+        if decision.phase.value != self._last_phase:
+            self.write_decision(decision)
+            return
+        for ev in decision.events:
+            self.write_event(ev)
 
     def _grid(self, stamp_ns: int, snap: Any) -> Any:
         """The filtered map cropped to its known cells: class id + RGBA per cell."""
@@ -587,9 +599,15 @@ class Recorder:
 
     # -- TrialSink ----------------------------------------------------------------------------
     def on_tick(self, tick: Any) -> None:
-        """`TrialSink`: write one simulator tick (frame, truth people, decision)."""
+        """`TrialSink`: write one simulator tick (frame, truth people, decision).
+
+        The telemetry ticks between two frames contribute their events and setpoints, and
+        their state when the phase changed, so no intervention between frames is lost.
+        """
         frame = getattr(tick, "frame", None)
         decision = getattr(tick, "decision", None)
+        for td in getattr(tick, "telemetry", ()) or ():
+            self.write_telemetry_decision(td)
         if frame is not None:
             self.write_frame(frame)
             people = getattr(tick, "people_xy_m", None)

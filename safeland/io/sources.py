@@ -6,6 +6,7 @@ in the file (a rosbags typestore per file), skipping unknown or unparsable schem
 from __future__ import annotations
 
 import sqlite3
+import struct
 from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -60,6 +61,20 @@ class Source:
     def decode(self, msg: RawMessage) -> Any:  # pragma: no cover - interface
         """Deserialize one message; raises `DecodeError`."""
         raise NotImplementedError
+
+    #: messages are CDR (ROS 2); False for ROS 1 serialization
+    cdr = True
+
+    def header_stamp_ns(self, msg: RawMessage) -> int | None:
+        """`header.stamp` of a message whose first field is a std_msgs Header, read without
+        decoding the rest: CDR puts it after the 4-byte encapsulation header (byte 1 = 0: big
+        endian), ROS 1 after the uint32 `seq`; both at byte 4."""
+        data = msg.data
+        if len(data) < 12:
+            return None
+        big = self.cdr and data[1] == 0
+        sec, nsec = struct.unpack_from(">iI" if big else "<iI", data, 4)
+        return int(sec) * 1_000_000_000 + int(nsec)
 
     def as_cdr(self, msg: RawMessage) -> tuple[str, bytes] | None:  # pragma: no cover
         """(ros2msg schema text, CDR bytes) for copying into a recording, or None if impossible."""
@@ -310,6 +325,8 @@ class Sqlite3Source(Source):
 
 class Ros1Source(Source):
     """A ROS 1 bag through rosbags' AnyReader (types from the bag's embedded definitions)."""
+
+    cdr = False
 
     def __init__(self, path: Path) -> None:
         super().__init__()
