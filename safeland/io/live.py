@@ -302,14 +302,12 @@ class LiveLoop:
         now = time.monotonic()
         reasons: list[str] = []
         if not link.connected:
-            reasons.append(
-                f"link {link.status}" + (f": {link.lost_reason}" if link.lost_reason else "")
-            )
+            reasons.append(f"link {link.status}")  # the link's own event says why
             if link.status == "lost" and not g.resume_needed:
                 g.resume_needed, g.good_frames = True, 0
         stalled = now - self._last_frame_rx_s > g.camera_stall_s
         if stalled:
-            reasons.append(f"camera stalled for {now - self._last_frame_rx_s:.1f} s")
+            reasons.append(f"camera stalled (no frame for over {g.camera_stall_s:g} s)")
             if not g.stalled:
                 self._stalls += 1
         g.stalled = stalled
@@ -355,7 +353,7 @@ class LiveLoop:
 
     def _act(self, decision: Decision, tel: Telemetry, link: LinkState) -> None:
         cmd = self._guarded(decision.command, tel)
-        self.link.command(cmd, tel.xyz_m)
+        self.link.command(cmd, tel.xyz_m, tel.velocity_enu_m_s)
         sent = cmd.to_json()
         if cmd.kind is not CommandKind.NONE and sent != self._last_sent:
             if self._last_sent is None or sent["kind"] != self._last_sent["kind"]:

@@ -357,7 +357,7 @@ class MavlinkLink:
             timeout_s=self.limits.ack_timeout_s, retries=self.limits.ack_retries
         )
         self._planner: CommandPlanner | None = None
-        self._pending_command: tuple[Command, tuple[float, float, float] | None] | None = None
+        self._pending_command: tuple[Command, Any, Any] | None = None
         self._people: npt.NDArray[np.float64] = np.zeros((0, 2))
         self._people_stamp_ns = 0
         self._sim_seed: int | None = None
@@ -500,13 +500,21 @@ class MavlinkLink:
 
     # ----------------------------------------------------------------- commands
 
-    def command(self, cmd: Command, xyz_m: tuple[float, float, float] | None = None) -> None:
-        """Hand the tree's latest command to the link (non-blocking; the sender thread acts)."""
+    def command(
+        self,
+        cmd: Command,
+        xyz_m: tuple[float, float, float] | None = None,
+        vel_m_s: tuple[float, float, float] | None = None,
+    ) -> None:
+        """Hand the tree's latest command to the link (non-blocking; the sender thread acts).
+
+        `xyz_m` / `vel_m_s`: the vehicle's position and velocity (world ENU), for HOLD.
+        """
         with self._lock:
             if self._planner is None:
-                self._pending_command = (cmd, xyz_m)
+                self._pending_command = (cmd, xyz_m, vel_m_s)
             else:
-                self._planner.set_command(cmd, xyz_m)
+                self._planner.set_command(cmd, xyz_m, vel_m_s)
         if cmd.kind is not CommandKind.NONE:
             self._wake.set()
 

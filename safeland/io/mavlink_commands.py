@@ -375,6 +375,19 @@ class Setpoint:
         return TYPE_MASK_POSITION_YAW if math.isfinite(self.yaw_rad) else TYPE_MASK_POSITION
 
 
+def _stopping_point(
+    xyz_m: tuple[float, float, float] | None,
+    vel_m_s: tuple[float, float, float] | None,
+    brake_m_s2: float,
+) -> tuple[float, float, float] | None:
+    """Where a vehicle at `xyz_m` moving at `vel_m_s` stops braking at `brake_m_s2`."""
+    if xyz_m is None or vel_m_s is None or not all(math.isfinite(v) for v in vel_m_s):
+        return xyz_m
+    speed = math.sqrt(sum(v * v for v in vel_m_s))
+    k = speed / (2.0 * brake_m_s2)
+    return (xyz_m[0] + vel_m_s[0] * k, xyz_m[1] + vel_m_s[1] * k, xyz_m[2] + vel_m_s[2] * k)
+
+
 @dataclass(frozen=True, slots=True)
 class PlanEvent:
     """Something the planner decided that the operator should see."""
@@ -400,6 +413,7 @@ class CommandPlanner:
         prestream_s: PX4: stream setpoints this long before asking for OFFBOARD.
         mode_retry_s: wait this long after a rejected mode change before asking again.
         mode_confirm_s: after an accepted mode change, wait this long for the HEARTBEAT to show it.
+        brake_m_s2: deceleration assumed for the stopping point of a HOLD.
     """
 
     autopilot: Autopilot
@@ -408,6 +422,7 @@ class CommandPlanner:
     prestream_s: float = 0.5
     mode_retry_s: float = 1.0
     mode_confirm_s: float = 1.5
+    brake_m_s2: float = 2.0
     command: Command = field(default_factory=Command)
     _mode: FlightMode | None = None
     _stream_since_s: float | None = None
@@ -437,13 +452,22 @@ class CommandPlanner:
         out, self._events = self._events, []
         return out
 
-    def set_command(self, cmd: Command, xyz_m: tuple[float, float, float] | None) -> None:
-        """The tree's latest command (world ENU) and the vehicle's position (for HOLD)."""
+    def set_command(
+        self,
+        cmd: Command,
+        xyz_m: tuple[float, float, float] | None,
+        vel_m_s: tuple[float, float, float] | None = None,
+    ) -> None:
+        """The tree's latest command (world ENU) and the vehicle's position and velocity.
+
+        HOLD holds where the vehicle comes to rest braking at `brake_m_s2` from its velocity, so it
+        stops instead of overshooting the point where the hold began and flying back to it.
+        """
         if cmd.kind is CommandKind.NONE:
             return
         if cmd.kind is CommandKind.HOLD:
             if self.command.kind is not CommandKind.HOLD or self._hold_xyz is None:
-                self._hold_xyz = xyz_m
+                self._hold_xyz = _stopping_point(xyz_m, vel_m_s, self.brake_m_s2)
         else:
             self._hold_xyz = None
         self.command = cmd
