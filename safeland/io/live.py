@@ -56,7 +56,8 @@ class LiveStats:
     """Figures of one live run (wall-clock; noisy on a shared machine).
 
     Attributes:
-        frames: camera frames processed; frame_hz: their rate over the run.
+        frames: camera frames processed; frame_hz: their rate over the run;
+            frames_dropped: frames the camera delivered that the loop skipped (it fell behind).
         telemetry_ticks: tree ticks on telemetry.
         latency_ms_p50 / p95 / max: telemetry receipt (reader thread) -> command handed to the
             link, for ticks on fresh telemetry.
@@ -67,6 +68,7 @@ class LiveStats:
 
     frames: int
     frame_hz: float
+    frames_dropped: int
     telemetry_ticks: int
     latency_ms_p50: float
     latency_ms_p95: float
@@ -149,6 +151,7 @@ class LiveLoop:
         self._latencies_ms: deque[float] = deque(maxlen=100_000)
         self._step_ms: deque[float] = deque(maxlen=100_000)
         self._frames = 0
+        self._dropped = 0
         self._tel_ticks = 0
         self._stalls = 0
         self._last_tel_rx = 0.0
@@ -190,6 +193,7 @@ class LiveLoop:
         return LiveStats(
             frames=self._frames,
             frame_hz=self._frames / dur if dur > 0 else 0.0,
+            frames_dropped=self._dropped,
             telemetry_ticks=self._tel_ticks,
             latency_ms_p50=_pct(lat, 50),
             latency_ms_p95=_pct(lat, 95),
@@ -208,6 +212,8 @@ class LiveLoop:
         cf = self.camera.wait_frame(self._last_seq, timeout_s)
         if cf is None:
             return None
+        if self._last_seq:
+            self._dropped += max(0, cf.seq - self._last_seq - 1)  # frames the loop never saw
         self._last_seq = cf.seq
         self._last_frame_rx_s = cf.rx_s
         tel = self.link.telemetry()
