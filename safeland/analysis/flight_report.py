@@ -88,11 +88,6 @@ def render_grid(
         )
 
     rad = max(int(round(r_safe_m / g.cell_m * scale)), 2)
-    # dynamic-class cells are a few pixels at this scale: ring them so they show
-    dyn_r, dyn_c = np.nonzero(np.isin(view, np.asarray(DYNAMIC_CLASSES, dtype=np.uint8)))
-    for r, c in list(zip(dyn_r, dyn_c))[:200]:
-        centre_px = (int((c + 0.5) * scale), int(size_px - (r + 0.5) * scale))
-        cv2.circle(img, centre_px, max(int(scale), 4), (255, 0, 255), 1, cv2.LINE_AA)
     for cx, cy, _ in candidates:
         cv2.circle(img, px(cx, cy), 4, (255, 215, 0), -1, cv2.LINE_AA)
     if spot_xy_m is not None:
@@ -106,7 +101,17 @@ def render_grid(
         p = px(*drone_xy_m)
         cv2.drawMarker(img, p, (0, 0, 0), cv2.MARKER_CROSS, 14, 3)
         cv2.drawMarker(img, p, (255, 255, 255), cv2.MARKER_CROSS, 12, 1)
+    # dynamic-class cells are a few pixels at this scale: ring them (on top) so they show
+    dyn_r, dyn_c = np.nonzero(np.isin(view, np.asarray(DYNAMIC_CLASSES, dtype=np.uint8)))
+    for r, c in list(zip(dyn_r, dyn_c))[:200]:
+        centre_px = (int((c + 0.5) * scale), int(size_px - (r + 0.5) * scale))
+        cv2.circle(img, centre_px, max(int(scale), 6), (255, 0, 255), 2, cv2.LINE_AA)
     return np.asarray(img, dtype=np.uint8)
+
+
+def _grid_period_s(s: FlightStreams) -> float:
+    d = np.diff([g.stamp_ns for g in s.grids]) / 1e9
+    return float(np.median(d)) if len(d) else 0.0
 
 
 def _css_rgb(c: tuple[int, ...] | npt.ArrayLike) -> str:
@@ -277,7 +282,8 @@ def _timeline(s: FlightStreams, m: FlightMetrics) -> str:
                 x_range=(0.0, max(t_end, 1e-3)),
                 x_label="time (s)",
                 y_label="cells",
-                title="Landing zone: dynamic-class cells in the filtered map",
+                title="Landing zone: dynamic-class cells in the recorded map grids"
+                + (f" (one every {_grid_period_s(s):.1f} s)" if len(s.grids) > 1 else ""),
                 height=180,
             )
             if dyn_x
@@ -357,7 +363,8 @@ def _intrusions(s: FlightStreams, m: FlightMetrics) -> str:
         "shows the obstacle in the zone) + processing delay (that frame's stamp to the "
         "intervention's stamp, plus the intervention tick's compute time). Entry "
         + (
-            "from simulator truth: a person's centre within r_safe + 0.3 m of the spot."
+            f"from simulator truth: a person's centre within r_safe + {m.person_radius_m:g} m "
+            "of the spot, interpolated between frames."
             if s.has_truth
             else "from our own segmentation (no truth in this recording)."
         )
@@ -447,16 +454,18 @@ def _snapshots(s: FlightStreams, m: FlightMetrics) -> str:
         return "<p class='note'>The recording has no /safeland/map grids.</p>"
     cards = []
     seen: set[int] = set()
-    for label, stamp in m.key_moments[:10]:
+    for label, stamp, spot in m.key_moments[:10]:
         g = _nearest_grid(s, stamp)
         if g is None or (g.stamp_ns in seen and label != "touchdown"):
             continue
         seen.add(g.stamp_ns)
         st = s.state_at(g.stamp_ns)
         f = s.frame_at(g.stamp_ns)
+        if spot is None and st is not None:
+            spot = st.selected_xy_m
         img = render_grid(
             g,
-            spot_xy_m=st.selected_xy_m if st else None,
+            spot_xy_m=spot,
             r_safe_m=m.r_safe_m,
             drone_xy_m=(f.xyz_m[0], f.xyz_m[1]) if f else None,
             people_xy_m=f.people_xy_m if f is not None else None,
@@ -490,7 +499,11 @@ def _events(s: FlightStreams) -> str:
         return "<p class='note'>No events.</p>"
     rows = []
     for e in s.events:
-        extra = ", ".join(f"{k}={v}" for k, v in e.data.items() if k not in ("spot",))
+        extra = ", ".join(
+            f"{k}={round(v, 3) if isinstance(v, float) else v}"
+            for k, v in e.data.items()
+            if k not in ("spot",)
+        )
         rows.append([f"{s.t_s(e.stamp_ns):.2f}", e.kind, e.reason, extra])
     return table(["t (s)", "kind", "reason", "data"], rows, numeric=(0,))
 

@@ -161,9 +161,11 @@ class FlightMetrics:
     interventions: list[EventSample]
     intervention_causes: list[str]
     operator_actions: list[EventSample]
-    key_moments: list[tuple[str, int]]
+    #: (label, stamp, spot the moment is about or None) for the map snapshots
+    key_moments: list[tuple[str, int, tuple[float, float] | None]]
     has_truth: bool
     r_safe_m: float
+    person_radius_m: float = 0.0
     counts: dict[str, int] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     unsafe_people: int = 0
@@ -650,20 +652,20 @@ def flight_metrics(
         else 0.0,
     }
     # key moments for the map snapshots
-    moments: list[tuple[str, int]] = []
+    moments: list[tuple[str, int, tuple[float, float] | None]] = []
     sel = [e for e in s.events if e.kind == "spot_selected"]
     if sel:
-        moments.append(("spot selected", sel[0].stamp_ns))
+        moments.append(("spot selected", sel[0].stamp_ns, _event_spot(s, sel[0])))
     else:
         first = next((st for st in s.states if st.phase == "APPROACH" and st.selected_xy_m), None)
         if first is not None:
-            moments.append(("spot selected", first.stamp_ns))
+            moments.append(("spot selected", first.stamp_ns, first.selected_xy_m))
     for e in interventions:
-        moments.append((f"{e.kind} at {s.t_s(e.stamp_ns):.1f} s", e.stamp_ns))
+        moments.append((f"{e.kind} at {s.t_s(e.stamp_ns):.1f} s", e.stamp_ns, _event_spot(s, e)))
     if touchdown is not None:
-        moments.append(("touchdown", touchdown))
+        moments.append(("touchdown", touchdown, None))
     elif s.states:
-        moments.append(("end of recording", s.states[-1].stamp_ns))
+        moments.append(("end of recording", s.states[-1].stamp_ns, None))
     return FlightMetrics(
         name=s.name,
         outcome=outcome,
@@ -682,6 +684,7 @@ def flight_metrics(
         key_moments=moments,
         has_truth=s.has_truth,
         r_safe_m=r_safe_m,
+        person_radius_m=person_radius_m,
         counts=dict(s.topic_counts),
         notes=notes,
         unsafe_people=unsafe,
