@@ -159,7 +159,16 @@ class GroundStation:
         self.server = viser.ViserServer(host=host, port=port, label="SafeLand", verbose=False)
         self.server.gui.configure_theme(control_width="large", dark_mode=False)
         self.layers = SceneLayers(self.server)
-        self.panels = Panels(self.server, title=title)
+        self.operator_folder: Any = None
+        self.extra: Any = None
+
+        def top() -> None:
+            if source.mode != "replay":  # a replay executes nothing: no operator controls
+                self.operator_folder = self.server.gui.add_folder("Operator")
+            if extra_controls is not None:
+                self.extra = extra_controls(self.server)
+
+        self.panels = Panels(self.server, title=title, top=top)
         self._clients: dict[int, _ClientControls] = {}
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -168,7 +177,6 @@ class GroundStation:
         self.draw_count = 0
         self.draw_wall_s: list[float] = []
         self._draw_hz = 0.0
-        self.extra = extra_controls(self.server) if extra_controls is not None else None
         with self.server.gui.add_folder("View", expand_by_default=False):
             people = self.server.gui.add_checkbox("Show people (truth)", initial_value=True)
 
@@ -178,10 +186,10 @@ class GroundStation:
 
         if source.mode == "demo" and demo_choices is not None:
             self._demo_controls(demo_choices)
-        self.operator_folder = self.server.gui.add_folder("Operator", expand_by_default=True)
-        self.server.on_client_connect(self._on_connect)
-        self.server.on_client_disconnect(self._on_disconnect)
-        self.server.scene.on_click()(self._on_scene_click)
+        if self.operator_folder is not None:
+            self.server.on_client_connect(self._on_connect)
+            self.server.on_client_disconnect(self._on_disconnect)
+            self.server.scene.on_click()(self._on_scene_click)
         self.server.initial_camera.position = (-25.0, -35.0, 45.0)
         self.server.initial_camera.look_at = (0.0, 5.0, 0.0)
         self.server.initial_camera.up = (0.0, 0.0, 1.0)

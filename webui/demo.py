@@ -6,13 +6,15 @@ import sys
 import threading
 import webbrowser
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 from safeland.config import SafelandConfig
+from safeland.errors import ConfigError
 
 from .app import GroundStation, check_bind_host
 from .gate import OperatorGate, generate_pin
+from .recording import recorder_factory
 from .session import DemoSettings, Loop, Session
 
 __all__ = ["DemoApp", "build_demo", "demo_choices", "loop_factory", "serve_forever"]
@@ -40,7 +42,7 @@ def demo_choices() -> dict[str, tuple[str, ...]]:
 
 
 def loop_factory(
-    config: SafelandConfig, *, perception_hz: float = 10.0, sink: Any = None
+    config: SafelandConfig, *, perception_hz: float = 10.0
 ) -> Callable[[DemoSettings], Loop]:
     """Builds the closed loop for a demo landing: the simulator's ClosedLoop when installed."""
     try:
@@ -57,7 +59,7 @@ def loop_factory(
                 people=s.people,
                 segmenter=s.segmenter,
                 perception_hz=perception_hz,
-                sink=sink,
+                sink=None,  # the session records each tick itself (one recorder per landing)
             )
         from .standin import StandInLoop
 
@@ -89,26 +91,42 @@ def build_demo(
     port: int = 8080,
     settings: DemoSettings | None = None,
     pin: str = "",
-    recorder: Any = None,
+    record: str | Path | None = None,
     perception_hz: float = 10.0,
 ) -> DemoApp:
     """Start a demo session and its page (both threads running); `pin=""` disables operators."""
     check_bind_host(host, pin)
     cfg = config or SafelandConfig()
     gate = OperatorGate(pin)
+    choices = demo_choices()
+    s0 = settings or DemoSettings(scene=choices["scene"][0])
+    if not s0.scene:
+        s0 = replace(s0, scene=choices["scene"][0])
+    if s0.scene not in choices["scene"]:
+        raise ConfigError(
+            f"--scene: unknown scene {s0.scene!r}; one of {', '.join(choices['scene'])}"
+        )
+    if s0.segmenter not in choices["segmenter"]:
+        raise ConfigError(
+            f"--segmenter: {s0.segmenter!r} not available; one of {', '.join(choices['segmenter'])}"
+        )
     session = Session(
-        loop_factory(cfg, perception_hz=perception_hz, sink=recorder),
-        settings or DemoSettings(),
+        loop_factory(cfg, perception_hz=perception_hz),
+        s0,
         config=cfg,
         gate=gate,
         perception_hz=perception_hz,
-        recorder=recorder,
+        recorder_factory=None if record is None else recorder_factory(record),
         mode="demo",
     )
-    station = GroundStation(
-        session, gate, host=host, port=port, title="closed-loop demo", demo_choices=demo_choices()
-    )
-    session.start()
+    session.start()  # opens the first recording: a bad --record fails before the page exists
+    try:
+        station = GroundStation(
+            session, gate, host=host, port=port, title="closed-loop demo", demo_choices=choices
+        )
+    except BaseException:
+        session.stop()
+        raise
     station.start()
     return DemoApp(session, station, pin)
 

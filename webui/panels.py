@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import html
 import time
+from collections.abc import Callable
 from typing import Any
 
 import cv2
@@ -171,10 +172,14 @@ class _Html:
 class Panels:
     """The right-hand panels (server-scoped, shared by every browser)."""
 
-    def __init__(self, server: viser.ViserServer, *, title: str) -> None:
+    def __init__(
+        self, server: viser.ViserServer, *, title: str, top: Callable[[], None] | None = None
+    ) -> None:
         gui = server.gui
         self.server = server
         gui.add_markdown(f"**SafeLand** · {title}")
+        if top is not None:  # controls above the live panels, so they do not move as those grow
+            top()
         with gui.add_folder("Status", expand_by_default=True):
             self.status = _Html(gui, '<div id="sl-phase" data-phase="">waiting for frames</div>')
         with gui.add_folder("Camera", expand_by_default=True):

@@ -1,25 +1,30 @@
-"""The recorder the demo writes to (`safeland.io.recorder`), adapted to what the session calls."""
+"""The recorder the demo writes to (`safeland.io.recorder.Recorder`), one file per landing."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
-from safeland.config import SafelandConfig
 from safeland.errors import RecordingError
 
-__all__ = ["open_recorder"]
+__all__ = ["recorder_factory"]
 
 
-def open_recorder(path: str, config: SafelandConfig) -> Any:
-    """Open an MCAP recorder at `path`.
+def recorder_factory(path: str | Path) -> Callable[[int], Any]:
+    """Landing 0 records to `path`, landing n to `<stem>-<n>.mcap` beside it.
 
     Raises:
-        RecordingError: the recordings module is not installed or the file cannot be written.
+        RecordingError: the recordings module is not installed (when a landing starts).
     """
-    try:
-        from safeland.io.recorder import Recorder
-    except ImportError as err:
-        raise RecordingError(
-            "--record: the recorder (safeland.io.recorder) is not available"
-        ) from err
-    return Recorder(path, config=config)
+    base = Path(path)
+
+    def make(landing: int) -> Any:
+        try:
+            from safeland.io.recorder import Recorder
+        except ImportError as err:
+            raise RecordingError("--record: safeland.io.recorder is not available") from err
+        out = base if landing == 0 else base.with_name(f"{base.stem}-{landing}{base.suffix}")
+        return Recorder(out)
+
+    return make

@@ -28,7 +28,7 @@ _RING_COLORS = {
     "history": (0, 190, 255),
     "rejected": (230, 30, 30),
 }
-_RING_WIDTH = {"selected": 5.0, "candidates": 2.5, "history": 1.5, "rejected": 3.0}
+_RING_WIDTH_M = {"selected": 0.35, "candidates": 0.18, "history": 0.12, "rejected": 0.25}
 _MAX_LABELS = 12
 
 
@@ -162,7 +162,7 @@ class SceneLayers:
                 f"/spots/{name}",
                 points=segs,
                 colors=_RING_COLORS[name],
-                line_width=_RING_WIDTH[name],
+                thickness=_RING_WIDTH_M[name],
             )
         labelled: list[tuple[LandingSpot, str]] = []
         if sel is not None:
@@ -214,7 +214,7 @@ class SceneLayers:
             segs = np.stack([pts[:-1], pts[1:]], axis=1)
             if self.traj is None:
                 self.traj = self.server.scene.add_line_segments(
-                    "/trajectory", points=segs, colors=(30, 30, 200), line_width=2.0
+                    "/trajectory", points=segs, colors=(30, 30, 200), thickness=0.12
                 )
             else:
                 self.traj.points = segs
@@ -231,7 +231,7 @@ class SceneLayers:
             seg = np.array([[p, (c.x_m, c.y_m, c.z_m)]], dtype=np.float32)
             if self.setpoint_line is None:
                 self.setpoint_line = self.server.scene.add_line_segments(
-                    "/setpoint_line", points=seg, colors=(255, 120, 0), line_width=1.5
+                    "/setpoint_line", points=seg, colors=(255, 120, 0), thickness=0.06
                 )
             else:
                 self.setpoint_line.points = seg

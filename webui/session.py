@@ -127,9 +127,14 @@ class _IntrusionClock:
         self.inside = False
 
     def update(
-        self, t_s: float, decision: Decision, people_xy_m: npt.NDArray[np.float64] | None
+        self,
+        t_s: float,
+        decision: Decision,
+        people_xy_m: npt.NDArray[np.float64] | None,
+        events: tuple[Event, ...] | None = None,
     ) -> float | None:
         """Returns a latency (ms) when this tick's events answer a pending intrusion."""
+        evs = decision.events if events is None else events
         sel = decision.selected
         inside = False
         if sel is not None and people_xy_m is not None and len(people_xy_m):
@@ -138,9 +143,7 @@ class _IntrusionClock:
         if inside and not self.inside and self.entry_t_s is None:
             self.entry_t_s = t_s
         self.inside = inside
-        if self.entry_t_s is not None and any(
-            e.kind in INTERVENTION_KINDS for e in decision.events
-        ):
+        if self.entry_t_s is not None and any(e.kind in INTERVENTION_KINDS for e in evs):
             lat = (t_s - self.entry_t_s) * 1e3
             self.entry_t_s = None
             return lat
@@ -212,7 +215,7 @@ def snapshot_from_tick(
         trajectory_xyz_m=trajectory,
         command=d.command,
         people_xy_m=None if people is None else np.array(people, dtype=np.float64),
-        events=d.events,
+        events=tuple(getattr(tick, "events", None) or d.events),
         log=log,
         interventions=interventions,
         latencies_ms=latencies_ms,
@@ -238,8 +241,8 @@ class Session:
         config: the effective configuration (r_safe for the rings).
         gate: the operator PIN gate; every operator request is checked against it here.
         perception_hz: frames per second of wall-clock time.
-        recorder_factory: called per landing, returns a recorder (or None); operator commands
-            and refusals are written to it.
+        recorder_factory: called with the landing number (0, 1, ...), returns a recorder or
+            None; every tick, operator command and refusal of that landing is written to it.
         mode: "demo" or "live".
     """
 
@@ -251,7 +254,7 @@ class Session:
         config: SafelandConfig,
         gate: OperatorGate,
         perception_hz: float = 10.0,
-        recorder: Any = None,
+        recorder_factory: Callable[[int], Any] | None = None,
         mode: str = "demo",
         log_size: int = 200,
         trajectory_size: int = 600,
@@ -263,7 +266,11 @@ class Session:
         self.gate = gate
         self.settings = settings
         self.period_s = 1.0 / perception_hz
-        self.recorder = recorder
+        self._recorder_factory = recorder_factory
+        self._landing = 0
+        self.recorder: Any = None
+        #: recordings written so far (one per landing)
+        self.recordings: list[Any] = []
         self.commands: queue.Queue[Any] = queue.Queue()
         self._make_loop = make_loop
         self._loop: Loop | None = None
@@ -286,9 +293,24 @@ class Session:
         self.step_times: deque[float] = deque(maxlen=2000)
 
     # -- lifecycle ----------------------------------------------------------------------------
+    def _open_recorder(self) -> None:
+        self._close_recorder()
+        if self._recorder_factory is not None:
+            self.recorder = self._recorder_factory(self._landing)
+            self.recordings.append(getattr(self.recorder, "path", None))
+
+    def _close_recorder(self) -> None:
+        if self.recorder is not None:
+            try:
+                self.recorder.close()
+            except SafelandError as err:
+                self._log_line("error", f"recorder: {err}")
+            self.recorder = None
+
     def start(self) -> None:
         """Build the first loop and start the session thread."""
         self._loop = self._make_loop(self.settings)
+        self._open_recorder()
         self._thread = threading.Thread(target=self._run, name="safeland-session", daemon=True)
         self._thread.start()
 
@@ -297,9 +319,7 @@ class Session:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
-        if self.recorder is not None:
-            with contextlib.suppress(Exception):
-                self.recorder.close()
+        self._close_recorder()
 
     # -- what the page reads ------------------------------------------------------------------
     def latest(self) -> Snapshot | None:
@@ -366,12 +386,28 @@ class Session:
         rec = self.recorder
         if rec is None:
             return
+        extra: dict[str, Any] = {"accepted": accepted}
+        if hasattr(cmd, "x_m"):
+            extra.update(x_m=float(cmd.x_m), y_m=float(cmd.y_m))
         try:
             rec.write_operator_command(
-                cmd, client_id=client_id, accepted=accepted, stamp_ns=int(round(self._t_s * 1e9))
+                int(round(self._t_s * 1e9)),
+                type(cmd).__name__,
+                client=str(client_id),
+                reason="accepted" if accepted else "refused: client has not unlocked",
+                **extra,
             )
         except SafelandError as err:
             self._log_line("error", f"recorder: {err}")
+
+    def _record_tick(self, tick: Any) -> None:
+        if self.recorder is None:
+            return
+        try:
+            self.recorder.on_tick(tick)
+        except SafelandError as err:
+            self._log_line("error", f"recorder stopped: {err}")
+            self._close_recorder()
 
     def _new_landing(self) -> None:
         try:
@@ -379,6 +415,11 @@ class Session:
         except SafelandError as err:
             self._log_line("error", f"new landing: {err}")
             return
+        self._landing += 1
+        try:
+            self._open_recorder()
+        except SafelandError as err:
+            self._log_line("error", f"recorder: {err}")
         self._traj.clear()
         self._interventions.clear()
         self._clock = _IntrusionClock(self.config.spots.r_safe_m)
@@ -407,9 +448,11 @@ class Session:
                     self._error = str(err)
                     self._log_line("error", f"loop stopped: {err}")
                 else:
-                    self.step_wall_s.append(time.perf_counter() - t0)
-                    self.step_times.append(time.monotonic())
-                    self._publish(tick, loop)
+                    if tick is not None:  # a live source may have nothing new this period
+                        self.step_wall_s.append(time.perf_counter() - t0)
+                        self.step_times.append(time.monotonic())
+                        self._record_tick(tick)
+                        self._publish(tick, loop)
             next_t += self.period_s
             delay = next_t - time.monotonic()
             if delay < -self.period_s:  # fell behind: do not burst to catch up
@@ -423,10 +466,12 @@ class Session:
         x, y, z = tick.frame.xyz_m
         self._traj.append((x, y, z))
         people = getattr(tick, "people_xy_m", None)
-        lat = self._clock.update(self._t_s, d, people)
+        # ClosedLoop's tick also carries the events of the telemetry ticks since the last frame
+        events: tuple[Event, ...] = tuple(getattr(tick, "events", None) or d.events)
+        lat = self._clock.update(self._t_s, d, people, events)
         if lat is not None:
             self._latencies.append(lat)
-        for e in d.events:
+        for e in events:
             self._log_line(e.kind, _event_text(e), **{k: v for k, v in e.data.items()})
             if e.kind in INTERVENTION_KINDS:
                 self._interventions.append(

@@ -225,7 +225,7 @@ class StandInLoop:
         seed: int = 0,
         scene: str = "park",
         people: int = 3,
-        altitude_m: float = 20.0,
+        altitude_m: float = 30.0,
         perception_hz: float = 10.0,
     ) -> None:
         self.config = config or SafelandConfig()

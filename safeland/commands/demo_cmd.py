@@ -14,7 +14,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     _serve_args(p)
     p.add_argument("--seed", type=int, default=0, help="world and people seed")
     p.add_argument("--people", type=int, default=3, help="number of walking people")
-    p.add_argument("--scene", default="park", help="procedural scene")
+    p.add_argument("--scene", default="", help="procedural scene (default: the first one)")
     p.add_argument("--segmenter", default="truth", help="truth | noisy | model")
     p.add_argument("--no-browser", action="store_true", help="do not open a browser")
     p.add_argument(
@@ -60,17 +60,12 @@ def run_demo(args: argparse.Namespace) -> int:
     check_bind_host(args.host, given)
     pin, generated = pin_from(args.operator_pin, dict(os.environ))
     cfg = load_config(args.config)
-    recorder = None
-    if args.record:
-        from webui.recording import open_recorder
-
-        recorder = open_recorder(args.record, cfg)
     app = build_demo(
         config=cfg,
         host=args.host,
         port=args.port,
         pin=pin,
-        recorder=recorder,
+        record=args.record,
         settings=DemoSettings(
             seed=args.seed, scene=args.scene, people=args.people, segmenter=args.segmenter
         ),
@@ -88,10 +83,9 @@ def run_replay(args: argparse.Namespace) -> int:
     _check_port(args.port)
     if not 0.25 <= args.speed <= 16:
         raise ConfigError(f"--speed: must be in 0.25..16, got {args.speed}")
-    from webui.replay import build_replay
-
     from webui.app import check_bind_host
     from webui.demo import serve_forever
+    from webui.replay import build_replay
 
     check_bind_host(args.host, "")
     cfg = load_config(args.config)

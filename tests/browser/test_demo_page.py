@@ -1,0 +1,210 @@
+"""The demo page in a real browser: loads, draws, changes phase; PIN-gated operator control."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import viser
+
+from tests.browser.conftest import (
+    ARTIFACTS,
+    CAMERA_MESSAGE,
+    PIN,
+    canvas_pixels,
+    class_colour_pixels,
+    forge,
+    open_page,
+    phase,
+    wait_until,
+)
+from webui.demo import DemoApp, build_demo
+
+pytestmark = pytest.mark.browser
+
+#: what the tree reports right after an operator abort
+ABORT_PHASES = ("ABORT_CLIMB", "OPERATOR_HOLD")
+
+
+@pytest.fixture
+def demo(tmp_path: Path) -> Iterator[DemoApp]:
+    """A demo on a free loopback port, recording to tmp_path; always stopped."""
+    try:
+        import safeland.io.recorder  # noqa: F401
+
+        record: Path | None = tmp_path / "demo.mcap"
+    except ImportError:
+        record = None
+    app = build_demo(port=0, pin=PIN, record=record)
+    try:
+        yield app
+    finally:
+        app.stop()
+
+
+def recorded_events(path: Path) -> list[dict[str, Any]]:
+    """JSON payloads of `/safeland/events` in a recording."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    out = []
+    with path.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _schema, _channel, _message, msg in reader.iter_decoded_messages(
+            topics=["/safeland/events"]
+        ):
+            out.append(json.loads(msg.data))
+    return out
+
+
+def button(page: Any, label: str) -> Any:
+    """A viser button by its label (a CSS query: role queries are slow on this busy page)."""
+    return page.locator(f"button:has-text('{label}')")
+
+
+def pin_box(page: Any) -> Any:
+    """The per-client PIN text box (viser labels it with a sibling, not a <label>)."""
+    return page.locator(
+        "xpath=//p[normalize-space()='Operator PIN']"
+        "/ancestor::div[contains(@class,'mantine-Flex-root')][1]//input"
+    )
+
+
+def unlock(page: Any, pin: str = PIN) -> None:
+    """Type the PIN and press Unlock; wait for the operator buttons."""
+    pin_box(page).fill(pin)
+    button(page, "Unlock").click()
+    button(page, "Abort").wait_for(timeout=15_000)
+
+
+def test_demo_page_draws_and_phase_changes(demo: DemoApp, new_page: Any) -> None:
+    page = new_page()
+    open_page(page, demo.station.url)
+    first = phase(page)
+    seen = {first}
+    wait_until(lambda: bool(seen.add(phase(page))) or len(seen) >= 2, 40, "a phase change")
+    # the map is drawn in class colours on a canvas that is not blank
+    wait_until(lambda: class_colour_pixels(canvas_pixels(page)) > 500, 20, "the map on canvas")
+    rgb = canvas_pixels(page)
+    assert rgb.std() > 10, "3D canvas looks blank"
+    assert len(np.unique(rgb.reshape(-1, 3), axis=0)) > 50
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / "demo.png"))
+    # the stamp the page shows is the session's latest (the page keeps up)
+    seq = int(page.locator("#sl-stamp").get_attribute("data-seq") or 0)
+    latest = demo.session.latest()
+    assert latest is not None and latest.seq - seq < 30
+
+
+def test_unlock_abort_recorded(demo: DemoApp, new_page: Any) -> None:
+    page = new_page()
+    open_page(page, demo.station.url)
+    assert button(page, "Abort").count() == 0
+    pin_box(page).fill("0000")
+    button(page, "Unlock").click()
+    wait_until(
+        lambda: any(line.kind == "unlock_failed" for line in demo.session.operator_log),
+        10,
+        "the wrong PIN to be logged",
+    )
+    assert button(page, "Abort").count() == 0
+    unlock(page)
+    wait_until(lambda: phase(page) not in ABORT_PHASES, 20, "a flying phase")
+    button(page, "Abort").click()
+    wait_until(lambda: phase(page) in ABORT_PHASES, 10, "the abort phase on the page")
+    ops = [line for line in demo.session.operator_log if line.kind == "operator"]
+    assert ops and ops[-1].data["command"] == "Abort"
+    assert ops[-1].data["client"] in demo.station.gate.unlocked_clients()
+    recs = demo.session.recordings
+    demo.stop()  # closes the recording
+    if not recs or recs[0] is None:
+        pytest.skip("recorder not available: cannot check the recording")
+    events = recorded_events(Path(recs[0]))
+    op = [e for e in events if e.get("kind") == "operator" and e.get("command") == "Abort"]
+    assert op, f"no operator Abort in the recording; events: {events[-5:]}"
+    assert op[0]["client"] == str(ops[-1].data["client"])
+
+
+def test_click_map_selects_spot(demo: DemoApp, new_page: Any) -> None:
+    page = new_page()
+    open_page(page, demo.station.url)
+    unlock(page)
+    button(page, "Pick spot on map").click()
+    button(page, "Click the map…").wait_for(timeout=10_000)
+    box = page.locator("canvas").first.bounding_box()
+    assert box is not None
+    # the initial view looks at the start area; the lower middle of the canvas is ground
+    page.mouse.click(box["x"] + box["width"] * 0.4, box["y"] + box["height"] * 0.65)
+    wait_until(
+        lambda: any(
+            line.kind == "operator" and line.data.get("command") == "SelectSpot"
+            for line in demo.session.operator_log
+        ),
+        10,
+        "the SelectSpot command",
+    )
+
+    # the tree answers the override: accepted or rejected with a reason
+    def answered() -> bool:
+        snap = demo.session.latest()
+        return snap is not None and any(
+            line.kind in ("override", "override_rejected")
+            or (line.kind == "operator" and line.text.startswith("operator:"))
+            for line in snap.log
+        )
+
+    wait_until(answered, 10, "the tree's answer to the override")
+
+
+def test_locked_client_sees_no_controls_and_forgery_is_refused(
+    demo: DemoApp, new_page: Any
+) -> None:
+    operator = new_page()
+    open_page(operator, demo.station.url)
+    unlock(operator)
+    viewer = new_page()
+    open_page(viewer, demo.station.url)
+    assert pin_box(viewer).count() == 1
+    for name in ("Abort", "Pause", "Resume", "Pick spot on map", "Clear override"):
+        assert button(viewer, name).count() == 0
+    wait_until(lambda: phase(viewer) not in ABORT_PHASES, 20, "a flying phase")
+    # the viewer forges: the operator's Abort button by uuid, and a map click (SelectSpot)
+    op_id = next(iter(demo.station.gate.unlocked_clients()))
+    controls = demo.station._clients[op_id]
+    abort_uuid = next(h for h in controls.handles if getattr(h, "label", "") == "Abort")._impl.uuid
+    n_before = len(demo.session.operator_log)
+    sent = forge(
+        viewer,
+        viser.__version__,
+        [
+            CAMERA_MESSAGE,
+            {"type": "GuiUpdateMessage", "uuid": abort_uuid, "updates": {"value": True}},
+            {
+                "type": "ScenePointerMessage",
+                "event_type": "click",
+                "ray_origin": [0.0, 0.0, 60.0],
+                "ray_direction": [0.0, 0.0, -1.0],
+                "screen_pos": [[0.5, 0.5]],
+                "modifier": None,
+            },
+        ],
+    )
+    assert sent
+    wait_until(
+        lambda: any(line.kind == "refused" for line in demo.session.operator_log[n_before:]),
+        10,
+        "the forged command to be refused",
+    )
+    new = demo.session.operator_log[n_before:]
+    assert not [line for line in new if line.kind == "operator"], new
+    refused = [line for line in new if line.kind == "refused"]
+    assert refused[0].data["command"] == "SelectSpot"
+    assert refused[0].data["client"] not in demo.station.gate.unlocked_clients()
+    time.sleep(0.5)
+    assert phase(viewer) not in ABORT_PHASES or phase(operator) in ABORT_PHASES
+    assert not any(line.kind == "abort" and "operator" in line.text for line in new)

@@ -1,0 +1,78 @@
+"""Pure pieces of the page: the PIN gate, the bind-host rule, map colours, rings, snapshots."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from safeland.classes import PALETTE_RGB, UNKNOWN, Cls
+from safeland.errors import ConfigError
+from webui.app import check_bind_host, is_loopback
+from webui.gate import OperatorGate, generate_pin
+from webui.scene import map_rgba, ring_segments
+
+
+def test_gate_unlocks_only_with_the_pin_and_per_client() -> None:
+    gate = OperatorGate("2468")
+    assert not gate.try_unlock(1, "1111").ok
+    assert not gate.is_unlocked(1)
+    assert gate.try_unlock(1, " 2468 ").ok
+    assert gate.is_unlocked(1) and not gate.is_unlocked(2)
+    gate.forget(1)
+    assert not gate.is_unlocked(1)
+
+
+def test_gate_locks_out_after_repeated_failures() -> None:
+    gate = OperatorGate("2468", max_failures=3, lockout_s=60.0)
+    for _ in range(3):
+        assert not gate.try_unlock(5, "0000").ok
+    r = gate.try_unlock(5, "2468")
+    assert not r.ok and "too many" in r.reason
+    assert gate.try_unlock(6, "2468").ok  # another client is not affected
+
+
+def test_empty_pin_unlocks_nobody() -> None:
+    gate = OperatorGate("")
+    assert not gate.enabled
+    assert not gate.try_unlock(1, "").ok
+
+
+def test_generated_pins_are_numeric_and_vary() -> None:
+    pins = {generate_pin() for _ in range(20)}
+    assert all(len(p) == 6 and p.isdigit() for p in pins)
+    assert len(pins) > 1
+
+
+@pytest.mark.parametrize("host", ["127.0.0.1", "127.0.0.2", "::1", "localhost"])
+def test_loopback_hosts_need_no_pin(host: str) -> None:
+    assert is_loopback(host)
+    check_bind_host(host, "")
+
+
+@pytest.mark.parametrize("host", ["0.0.0.0", "192.168.1.10", "::"])
+def test_non_loopback_host_needs_a_pin(host: str) -> None:
+    assert not is_loopback(host)
+    with pytest.raises(ConfigError, match="operator-pin"):
+        check_bind_host(host, "")
+    check_bind_host(host, "1234")
+
+
+def test_map_rgba_exact_class_colours_north_up() -> None:
+    classes = np.full((4, 3), UNKNOWN, dtype=np.uint8)
+    classes[0, 0] = Cls.GRASS  # row 0 is the southmost row
+    classes[3, 2] = Cls.PERSON
+    rgba = map_rgba(classes)
+    assert rgba.shape == (4, 3, 4)
+    assert tuple(rgba[3, 0, :3]) == tuple(PALETTE_RGB[Cls.GRASS]) and rgba[3, 0, 3] == 255
+    assert tuple(rgba[0, 2, :3]) == tuple(PALETTE_RGB[Cls.PERSON])
+    assert rgba[1, 1, 3] == 0  # unknown is transparent
+
+
+def test_ring_segments_are_circles_of_the_radius() -> None:
+    segs = ring_segments([(10.0, -5.0), (0.0, 0.0)], 3.0, 2.0, n=32)
+    assert segs.shape == (64, 2, 3)
+    first = segs[:32].reshape(-1, 3)
+    r = np.hypot(first[:, 0] - 10.0, first[:, 1] + 5.0)
+    np.testing.assert_allclose(r, 3.0, atol=1e-4)
+    assert np.all(segs[:, :, 2] == 2.0)
+    assert ring_segments([], 3.0, 0.0).shape == (0, 2, 3)
