@@ -295,9 +295,16 @@ def _timeline(s: FlightStreams, m: FlightMetrics) -> str:
 
 def _intrusions(s: FlightStreams, m: FlightMetrics) -> str:
     if not m.intrusions:
+        pre = sum(1 for c in m.intervention_causes if c.endswith("(pre-emptive)"))
+        extra = (
+            f" {pre} intervention(s) pre-empted a person at the zone's edge (their map cells were "
+            "inside r_safe before their centre): see the interventions above."
+            if pre
+            else ""
+        )
         return (
             "<p class='note'>No obstacle entered the selected landing zone while it was "
-            "guarded.</p>"
+            f"guarded.{extra}</p>"
         )
     rows = []
     for i in m.intrusions:
