@@ -140,14 +140,36 @@ def load_real(
 
 
 def sim_renders(
-    n: int, *, seed: int, progress: Callable[[int], None] | None = None
+    n: int,
+    *,
+    seed: int,
+    cache: Path | None = None,
+    progress: Callable[[int], None] | None = None,
 ) -> list[LabelledImage]:
-    """`n` simulator renders (RGB + truth ids) from random near-nadir poses (needs safeland.sim)."""
+    """`n` simulator renders (RGB + truth ids) from random near-nadir poses (needs safeland.sim).
+
+    With `cache`, renders are read from / written to that .npz file (same n and seed only).
+    """
     if n <= 0:
         return []
-    from .simdata import render_training_images  # needs safeland.sim (issue 3)
+    if cache is not None and cache.is_file():
+        with np.load(cache) as z:
+            if int(z["seed"]) == seed and len(z["labels"]) == n:
+                images, labels = z["images"], z["labels"]  # each z[...] reads the whole array
+                return [LabelledImage(f"sim/{i:05d}", images[i], labels[i]) for i in range(n)]
+    from .simdata import render_training_images  # needs safeland.sim
 
-    return render_training_images(n, seed=seed, progress=progress)
+    items = render_training_images(n, seed=seed, progress=progress)
+    if cache is not None:
+        tmp = cache.with_name(cache.stem + ".tmp.npz")
+        np.savez(
+            tmp,
+            seed=seed,
+            images=np.stack([it.image for it in items]),
+            labels=np.stack([it.labels for it in items]),
+        )
+        tmp.replace(cache)
+    return items
 
 
 def _lr_at(cfg: TrainConfig, elapsed_s: float) -> float:
@@ -179,7 +201,9 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
     sim: list[LabelledImage] = []
     if cfg.sim_images > 0:
         bar = tqdm(total=cfg.sim_images, desc="rendering", unit="img", leave=False)
-        sim = sim_renders(cfg.sim_images, seed=cfg.seed + 1000, progress=bar.update)
+        sim = sim_renders(
+            cfg.sim_images, seed=cfg.seed + 1000, cache=out / "sim_renders.npz", progress=bar.update
+        )
         bar.close()
         log(f"sim: {len(sim)} rendered training images")
     weights = class_weights([it.labels for it in real + sim], person_boost=cfg.person_boost)

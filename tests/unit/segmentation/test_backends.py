@@ -164,3 +164,32 @@ def test_preprocessing_normalises_bgr_as_imagenet_rgb() -> None:
     assert prep.input_size(640, 360) == (640, 352)
     assert prep.input_size(1920, 1080) == (640, 352)
     assert prep.input_size(512, 512) == (512, 512)  # never upscaled
+
+
+def test_bench_segmentation_reports_each_backend(tiny_folder: Path) -> None:
+    from safeland.segmentation.bench import bench_segmentation
+
+    out = bench_segmentation(
+        sizes=((128, 96),),
+        backends=("onnx", "segformer", "truth"),
+        model=tiny_folder,
+        repeats=3,
+        warmup=1,
+    )
+    seg = out["segmentation"]
+    assert set(seg) == {"onnx", "segformer", "truth"}
+    for backend in seg.values():
+        t = backend["128x96"]
+        assert 0 < t["p50_ms"] <= t["p90_ms"]
+    assert out["segmentation_context"]["threads"] == 2
+
+
+def test_noisy_backend_from_the_factory() -> None:
+    pytest.importorskip("safeland.sim.segmenters")
+    seg = make_segmenter(SegmentationConfig(backend="noisy"), seed=1)
+    assert isinstance(seg, Segmenter)
+    f = _frame(64, 48)
+    ids = np.full((48, 64), 4, np.uint8)
+    out = seg.segment(Frame(0, f.camera, f.T_world_body, 20.0, truth_classes=ids))
+    assert out.probs.shape[0] == NUM_CLASSES
+    assert (out.camera.width_px, out.camera.height_px) == (out.probs.shape[2], out.probs.shape[1])

@@ -131,7 +131,8 @@ def test_train_segmenter_resumes(
     for f in ("config.json", "model.safetensors", "model.onnx", "safeland_preprocessing.json"):
         assert (out / "model" / f).is_file()
     capsys.readouterr()
-    assert main([*args, "--minutes", "0.04"]) == 0
+    # a budget beyond the time already spent: at least one more step (however loaded the machine)
+    assert main([*args, "--minutes", str(rec["minutes"] + 0.02)]) == 0
     assert "resumed" in capsys.readouterr().err
     rec2 = json.loads((out / "train_record.json").read_text())
     assert rec2["steps"] > steps
