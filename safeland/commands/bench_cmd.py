@@ -13,6 +13,7 @@ from typing import Any
 BENCHES: dict[str, str] = {
     "mapping": "safeland.bench_mapping:bench_mapping",
     "segmentation": "safeland.segmentation.bench:bench_segmentation",
+    "io": "safeland.io.bench:bench_io",
 }
 
 

@@ -323,8 +323,13 @@ class Flight:
             if msg is None:
                 continue
             try:
-                d = list(msg.d) if len(msg.d) else [0.0] * 5
-                cam = PinholeCamera.from_camera_info(msg.width, msg.height, msg.k, d)
+                # ROS 2 names the arrays d / k, ROS 1 D / K
+                dd = getattr(msg, "d", None)
+                dd = msg.D if dd is None else dd
+                kk = getattr(msg, "k", None)
+                kk = msg.K if kk is None else kk
+                d = list(dd) if len(dd) else [0.0] * 5
+                cam = PinholeCamera.from_camera_info(msg.width, msg.height, kk, d)
             except (InvalidInputError, ValueError):
                 self.dropped["camera_info_invalid"] += 1
                 continue
