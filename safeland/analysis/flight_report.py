@@ -370,8 +370,9 @@ def _intrusions(s: FlightStreams, m: FlightMetrics) -> str:
         "shows the obstacle in the zone) + processing delay (that frame's stamp to the "
         "intervention's stamp, plus the intervention tick's compute time). Entry "
         + (
-            f"from simulator truth: a person's centre within r_safe + {m.person_radius_m:g} m "
-            "of the spot, interpolated between frames."
+            "from simulator truth: a person's centre within r_safe"
+            + (f" + {m.person_radius_m:g} m" if m.person_radius_m else "")
+            + " of the spot, interpolated between frames."
             if s.has_truth
             else "from our own segmentation (no truth in this recording)."
         )

@@ -54,6 +54,8 @@ INTERVENTION_KINDS: tuple[str, ...] = ("pause", "abort")
 MONITORED_PHASES: tuple[str, ...] = ("APPROACH", "DESCEND", "PAUSED")
 DESCENDING_PHASES: tuple[str, ...] = ("DESCEND", "LANDING", "LANDED")
 _SAME_SPOT_M = 0.5
+#: AGL at which a recorded vehicle counts as on the ground when no "landed" event says so
+TOUCHDOWN_AGL_M = 0.3
 
 
 @dataclass(frozen=True, slots=True)
@@ -354,6 +356,13 @@ def _touchdown(s: FlightStreams) -> int | None:
     for st in s.states:
         if st.phase == "LANDED":
             return st.stamp_ns
+    # a re-processed replay commands nothing: its tree may stop at LANDING while the recorded
+    # vehicle touched down; take the first pose at or below touchdown height after the commit
+    landing = next((st.stamp_ns for st in s.states if st.phase == "LANDING"), None)
+    if landing is not None and len(s.track_ns):
+        after = (s.track_ns >= landing) & (s.track_agl_m <= TOUCHDOWN_AGL_M)
+        if after.any():
+            return int(s.track_ns[np.argmax(after)])
     return None
 
 

@@ -15,7 +15,6 @@ import pytest
 
 from safeland.cli import main
 from tests.conftest import REPO, need
-from tests.integration.analysis.scenario import Walker, record_landing
 
 CHROMIUM = os.environ.get("SAFELAND_CHROMIUM", "/usr/bin/chromium")
 ARGS = [
@@ -88,8 +87,8 @@ def _open_offline(browser: Any, html: Path, shot: str) -> dict[str, Any]:
 def test_flight_report_page(
     chromium: Any, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    flight = tmp_path / "intrusion.mcap"
-    record_landing(flight, walker=Walker((9.0, 0.0), (1.5, -1.0), (1.5, -12.0), t_start_s=3.0))
+    flight = REPO / "replays" / "pause_resume.mcap"  # a sample replay: a pause and a resume
+    assert flight.exists(), "sample replay missing (python replays/make_replays.py)"
     html, js = tmp_path / "report.html", tmp_path / "m.json"
     assert main(["report", str(flight), "--out", str(html), "--json", str(js)]) == 0
     capsys.readouterr()

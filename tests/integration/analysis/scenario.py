@@ -143,6 +143,7 @@ def record_landing(
     blob_frames: Sequence[int] = (),
     max_s: float = 30.0,
     start_agl_m: float = 12.0,
+    write_people: bool = True,
 ) -> dict[str, float]:
     """Fly the scripted landing and record it; returns a few truth figures for the tests."""
     cfg = SafelandConfig(map=MapConfig(size_m=40.0))
@@ -176,7 +177,8 @@ def record_landing(
             )
             dec = pipe.step(frame)
             rec.write_frame(frame)
-            rec.write_people(stamp, people_xy)
+            if write_people:
+                rec.write_people(stamp, people_xy)
             rec.write_decision(dec)
             cmd = dec.command
             if cmd.kind is CommandKind.SETPOINT:

@@ -34,6 +34,7 @@ def flights(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, d
         ("intrusion", {"walker": WALKER}),
         ("blob", {"blob_frames": BLOB_FRAMES}),
         ("clean", {}),
+        ("no_truth", {"walker": WALKER, "write_people": False}),
     ):
         p = d / f"{name}.mcap"
         out[name] = (p, record_landing(p, **kw))  # type: ignore[arg-type]
@@ -248,3 +249,18 @@ def test_campaign_results_via_cli(tmp_path: Path, capsys: pytest.CaptureFixture[
     rp.write_text("[1, 2]")
     assert main(["report", str(rp), "--out", str(out)]) == 2
     assert "not a campaign RESULTS.json" in capsys.readouterr().err
+
+
+def test_without_truth_the_intrusion_comes_from_our_segmentation(
+    flights: dict, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    html, m = _report(tmp_path, flights["no_truth"][0], capsys)
+    _, with_truth = _report(tmp_path, flights["intrusion"][0], capsys)
+    assert len(m["intrusions"]) == 1
+    it, ref = m["intrusions"][0], with_truth["intrusions"][0]
+    assert it["response"] == ref["response"] == "pause"
+    assert it["detection_delay_s"] is None  # unknowable without truth
+    # from the first frame our segmentation showed the person in the zone to the pause
+    assert it["latency_s"] == pytest.approx(it["processing_delay_s"])
+    assert it["latency_s"] == pytest.approx(ref["processing_delay_s"], abs=0.03)
+    assert "no simulator truth" in html
