@@ -1,13 +1,14 @@
 """End to end over real UDP on 127.0.0.1: `safeland sim-vehicle` (PX4 / ArduPilot rules) and
 `safeland live --headless --exit-when-landed` land in the simulator's world while a person walks
 into the landing zone; the recording shows the intervention, the mode changes and every ACK.
-The same through MAVProxy as a third-party router."""
+The same through MAVProxy as a third-party router. The three landings fly at the same time."""
 
 from __future__ import annotations
 
 import json
 import shutil
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -58,15 +59,66 @@ def _live_args(uri: str, autopilot: str, tmp: Path) -> list[str]:
     ]
 
 
-def _fly(procs: Procs, live_args: list[str]) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    live = procs.start(live_args, "live")
-    rc = live.wait(timeout=90)
-    out = live.output()
-    assert rc == 0, f"live exited {rc}:\n{out[-3000:]}\n--- vehicle:\n" + "\n".join(
-        p.output()[-1500:] for p in procs.procs if p is not live
-    )
-    tmp = procs.tmp
-    return read_events(tmp / "live.mcap"), json.loads((tmp / "live.json").read_text())
+class Flight:
+    """One landing (vehicle, optional router, ground station) started in the background."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.procs = Procs(tmp)
+        self.tmp = tmp
+        self.live: Any = None
+        self._result: tuple[list[dict[str, Any]], dict[str, Any]] | None = None
+
+    def result(self) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+        """Wait for the ground station to exit; its recorded events and summary."""
+        if self._result is None:
+            rc = self.live.wait(timeout=120)
+            out = self.live.output()
+            others = "\n".join(p.output()[-1500:] for p in self.procs.procs if p is not self.live)
+            assert rc == 0, f"live exited {rc}:\n{out[-3000:]}\n--- others:\n{others}"
+            self._result = (
+                read_events(self.tmp / "live.mcap"),
+                json.loads((self.tmp / "live.json").read_text()),
+            )
+        return self._result
+
+
+@pytest.fixture(scope="module")
+def flights(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Flight]]:
+    """The three landings run at once (each on its own ports), to keep the suite short."""
+    out: dict[str, Flight] = {}
+    try:
+        for autopilot in ("px4", "ardupilot"):
+            f = Flight(tmp_path_factory.mktemp(f"flight_{autopilot}"))
+            port = free_udp_port()
+            f.procs.start(_vehicle_args(f"udpin:127.0.0.1:{port}", autopilot, 1), "vehicle")
+            f.live = f.procs.start(_live_args(f"udpout:127.0.0.1:{port}", autopilot, f.tmp), "live")
+            out[autopilot] = f
+        mavproxy = shutil.which("mavproxy.py") or str(Path(sys.executable).with_name("mavproxy.py"))
+        if Path(mavproxy).is_file():
+            f = Flight(tmp_path_factory.mktemp("flight_mavproxy"))
+            a, b = free_udp_port(), free_udp_port()
+            f.procs.start(
+                [
+                    sys.executable,
+                    mavproxy,
+                    f"--master=udpin:127.0.0.1:{a}",
+                    f"--out=udpout:127.0.0.1:{b}",
+                    "--daemon",
+                    "--non-interactive",
+                    "--streamrate=-1",
+                    "--no-state",
+                    "--default-modules=output",
+                ],
+                "mavproxy",
+                cwd=f.tmp,
+            )
+            f.procs.start(_vehicle_args(f"udpout:127.0.0.1:{a}", "px4", 1), "vehicle")
+            f.live = f.procs.start(_live_args(f"udpin:127.0.0.1:{b}", "auto", f.tmp), "live")
+            out["mavproxy"] = f
+        yield out
+    finally:
+        for f in out.values():
+            f.procs.stop_all()
 
 
 def _check_flight(events: list[dict[str, Any]], summary: dict[str, Any], mode: str) -> None:
@@ -94,33 +146,14 @@ def _check_flight(events: list[dict[str, Any]], summary: dict[str, Any], mode: s
 
 
 @pytest.mark.parametrize(("autopilot", "mode"), [("px4", "OFFBOARD"), ("ardupilot", "GUIDED")])
-def test_lands_with_person_intruding(procs: Procs, autopilot: str, mode: str) -> None:
-    port = free_udp_port()
-    procs.start(_vehicle_args(f"udpin:127.0.0.1:{port}", autopilot, 1), "vehicle")
-    events, summary = _fly(procs, _live_args(f"udpout:127.0.0.1:{port}", autopilot, procs.tmp))
+def test_lands_with_person_intruding(flights: dict[str, Flight], autopilot: str, mode: str) -> None:
+    events, summary = flights[autopilot].result()
     _check_flight(events, summary, mode)
     assert summary["link"]["autopilot"] == autopilot
 
 
-def test_lands_through_mavproxy(procs: Procs) -> None:
-    mavproxy = shutil.which("mavproxy.py") or str(Path(sys.executable).with_name("mavproxy.py"))
-    need(Path(mavproxy).is_file(), "mavproxy.py not installed (make install adds it)")
-    a, b = free_udp_port(), free_udp_port()
-    procs.start(
-        [
-            sys.executable,
-            mavproxy,
-            f"--master=udpin:127.0.0.1:{a}",
-            f"--out=udpout:127.0.0.1:{b}",
-            "--daemon",
-            "--non-interactive",
-            "--streamrate=-1",
-            "--no-state",
-            "--default-modules=output",
-        ],
-        "mavproxy",
-        cwd=procs.tmp,
-    )
-    procs.start(_vehicle_args(f"udpout:127.0.0.1:{a}", "px4", 1), "vehicle")
-    events, summary = _fly(procs, _live_args(f"udpin:127.0.0.1:{b}", "auto", procs.tmp))
+def test_lands_through_mavproxy(flights: dict[str, Flight]) -> None:
+    need("mavproxy" in flights, "mavproxy.py not installed (make install adds it)")
+    events, summary = flights["mavproxy"].result()
     _check_flight(events, summary, "OFFBOARD")
+    assert summary["link"]["autopilot"] == "px4"
