@@ -66,6 +66,8 @@ HEAVY_ROLES = ("camera", "truth", "segmentation")
 OUTPUT_PREFIXES = ("/safeland/", "/recorded/")
 
 _PX4_ODOM = "px4_msgs/msg/VehicleOdometry"
+#: header stamps and log times further apart than this are on different clocks
+_CLOCK_TOLERANCE_NS = 10_000_000_000
 
 
 def _is_truth_topic(topic: str) -> bool:
@@ -236,6 +238,7 @@ class Flight:
         self._heavy_log: dict[str, list[int]] = {}
         #: header stamps present per image topic, so pass 2 knows which parts a frame will get
         self._heavy_stamps: dict[str, set[int]] = {}
+        self._heavy_first: dict[str, tuple[int, int]] = {}
         wanted_types = {t for ts in ROLE_TYPES.values() for t in ts} - heavy_types
 
         def want(topic: str, msgtype: str) -> bool:
@@ -250,6 +253,8 @@ class Flight:
                 self._heavy_log.setdefault(m.topic, []).append(m.log_time_ns)
                 stamp = src.header_stamp_ns(m)
                 self._heavy_stamps.setdefault(m.topic, set()).add(stamp if stamp else m.log_time_ns)
+                if stamp and m.topic not in self._heavy_first:
+                    self._heavy_first[m.topic] = (stamp, m.log_time_ns)
                 continue
             light.setdefault(m.topic, []).append(
                 RawMessage(m.topic, m.msgtype, m.log_time_ns, bytes(m.data), m.conn)
@@ -283,7 +288,21 @@ class Flight:
         for role in require:
             if role not in self.roles or self.counts.get(self.roles[role], 0) == 0:
                 raise RecordingError(self._missing(role, total))
+        # header stamps on another clock than the log times (sim time vs wall time): the offset
+        # maps log times onto the header clock (for stampless messages and PX4 boot times)
+        first = self._heavy_first.get(self.roles.get("camera", ""))
+        self.clock_offset_ns = 0
+        if first is not None and abs(first[0] - first[1]) > _CLOCK_TOLERANCE_NS:
+            self.clock_offset_ns = first[0] - first[1]
         self._decode_light(light)
+        self.agl_from_pose = "agl" not in self.roles
+        if self.agl_from_pose and "camera" in self.roles:
+            warnings.warn(
+                f"{name}: no AGL topic (sensor_msgs/msg/Range): using the pose height above the "
+                "world origin as AGL (flat ground at z = 0 assumed)",
+                SafelandWarning,
+                stacklevel=3,
+            )
         self.index_wall_s = time.perf_counter() - t0
 
     def _n_heavy_camera(self, override: Mapping[str, str]) -> int:
@@ -366,8 +385,9 @@ class Flight:
                 continue
             if m.msgtype == _PX4_ODOM:
                 stamp = int(msg.timestamp) * 1000
-                if abs(stamp - m.log_time_ns) > 10_000_000_000:
-                    stamp = m.log_time_ns  # PX4 boot time, not the recording's clock
+                ref = m.log_time_ns + self.clock_offset_ns
+                if abs(stamp - ref) > _CLOCK_TOLERANCE_NS:
+                    stamp = ref  # PX4 boot time, not the recording's clock
                 p = np.asarray(msg.position, dtype=np.float64)
                 q = np.asarray(msg.q, dtype=np.float64)
                 if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
@@ -383,7 +403,7 @@ class Flight:
                 p_enu, q_enu = T[:3, 3], np.array(quat_from_rot(T[:3, :3]))
             else:
                 pose = msg.pose.pose if m.msgtype == "nav_msgs/msg/Odometry" else msg.pose
-                stamp = _stamp_ns(msg.header) or m.log_time_ns
+                stamp = _stamp_ns(msg.header) or m.log_time_ns + self.clock_offset_ns
                 o = pose.orientation
                 p_enu = np.array(
                     [pose.position.x, pose.position.y, pose.position.z], dtype=np.float64
@@ -421,7 +441,7 @@ class Flight:
             if not math.isfinite(r) or r <= 0 or (hi > 0 and not (lo <= r <= hi)):
                 self.dropped["agl_invalid"] += 1
                 continue
-            stamp = _stamp_ns(msg.header) or m.log_time_ns
+            stamp = _stamp_ns(msg.header) or m.log_time_ns + self.clock_offset_ns
             if ts and stamp <= ts[-1]:
                 self.dropped["agl_duplicate" if stamp == ts[-1] else "agl_out_of_order"] += 1
                 continue
@@ -441,11 +461,15 @@ class Flight:
         return int(self.counts.get(self.roles.get("camera", ""), 0))
 
     def t_s(self, stamp_ns: int) -> float:
-        """Seconds from the recording's first message."""
-        return (int(stamp_ns) - self.start_ns) / 1e9
+        """Seconds from the recording's first message (a header stamp, on the log clock)."""
+        return (int(stamp_ns) - self.clock_offset_ns - self.start_ns) / 1e9
 
     def agl_at(self, stamp_ns: int) -> float | None:
-        """Nearest valid AGL within the tolerance, metres."""
+        """Nearest valid AGL within the tolerance, metres (pose height without a Range topic)."""
+        if self.agl_from_pose:
+            T = self.pose_track.at(stamp_ns)
+            z = None if T is None else float(T[2, 3])
+            return z if z is not None and z > 0 else None
         t = self._agl_t
         if len(t) == 0:
             return None
@@ -548,7 +572,7 @@ class Flight:
                 if role == "camera":
                     self.skipped["undecodable_image"] += 1
                 continue
-            stamp = _stamp_ns(msg.header) or m.log_time_ns
+            stamp = _stamp_ns(msg.header) or m.log_time_ns + self.clock_offset_ns
             g = pending.get(stamp)
             if g is None:
                 if role != "camera" and last_stamp is not None and stamp <= last_stamp:

@@ -131,3 +131,63 @@ def test_topic_override_and_bad_override(tmp_path: Path, recorded_flight) -> Non
         open_flight(recorded_flight.path, {"pose": "/nope"})
     with pytest.raises(RecordingError, match="is not one of"):
         open_flight(recorded_flight.path, {"pose": "/vehicle/agl"})
+
+
+def _shift_log_times(src: Path, dst: Path, offset_ns: int, drop: tuple[str, ...] = ()) -> Path:
+    """Copy a recording with every log time moved by `offset_ns` (header stamps unchanged)."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    with open(src, "rb") as fin, open(dst, "wb") as fout:
+        w = Writer(fout)
+        w.start(profile="ros2")
+        ids: dict[str, int] = {}
+        for schema, channel, message in make_reader(fin).iter_messages():
+            if channel.topic in drop:
+                continue
+            if channel.topic not in ids:
+                sid = w.register_schema(schema.name, schema.encoding, schema.data)
+                ids[channel.topic] = w.register_channel(channel.topic, "cdr", sid)
+            t = message.log_time + offset_ns
+            w.add_message(ids[channel.topic], t, message.data, t)
+        w.finish()
+    return dst
+
+
+def test_header_clock_differs_from_log_clock(tmp_path: Path, synthetic_frames: list[Frame]) -> None:
+    """Sim-time header stamps (from 0) with wall-clock log times; PX4 timestamps on the header
+    clock: frames keep their header stamps and t_s counts from the first message."""
+    src = [
+        Frame(
+            f.stamp_ns - synthetic_frames[0].stamp_ns,
+            f.camera,
+            f.T_world_body,
+            f.agl_m,
+            image=f.image,
+            truth_classes=f.truth_classes,
+        )
+        for f in synthetic_frames[:10]
+    ]
+    rec = record(tmp_path / "sim_clock.mcap", src, pose_as="px4")
+    shifted = _shift_log_times(rec.path, tmp_path / "wall.mcap", 1_700_000_000_000_000_000)
+    with open_flight(shifted) as flight:
+        frames = list(flight.frames(images=False))
+        assert flight.clock_offset_ns == -1_700_000_000_000_000_000
+        assert flight.t_s(frames[0].stamp_ns) == pytest.approx(0.0)
+        assert flight.t_s(frames[-1].stamp_ns) == pytest.approx(0.9, abs=1e-6)
+    assert [f.stamp_ns for f in frames] == [f.stamp_ns for f in src]
+    for a, b in zip(src, frames):
+        np.testing.assert_allclose(b.T_world_body, a.T_world_body, atol=1e-5)
+
+
+def test_no_range_topic_uses_pose_height(tmp_path: Path, recorded_flight) -> None:  # type: ignore[no-untyped-def]
+    from safeland.errors import SafelandWarning
+
+    path = _shift_log_times(recorded_flight.path, tmp_path / "norange.mcap", 0, ("/vehicle/agl",))
+    with pytest.warns(SafelandWarning, match="no AGL topic"):
+        flight = open_flight(path)
+    with flight:
+        frames = list(flight.frames(images=False))
+    assert len(frames) == len(recorded_flight.frames)
+    for a, b in zip(recorded_flight.frames, frames):
+        assert b.agl_m == pytest.approx(a.T_world_body[2, 3])
