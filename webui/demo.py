@@ -8,6 +8,7 @@ import webbrowser
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 from safeland.config import SafelandConfig
 from safeland.errors import ConfigError
@@ -24,9 +25,10 @@ def demo_choices() -> dict[str, tuple[str, ...]]:
     """Segmenters and scenes the demo offers (what this installation can run)."""
     segs = ["truth", "noisy"]
     try:
-        from safeland.segmentation import make_segmenter  # noqa: F401
+        from safeland.segmentation.backends import shipped_model_dir
 
-        segs.insert(0, "model")
+        if shipped_model_dir().exists():
+            segs.insert(0, "model")
     except ImportError:
         pass
     scenes: tuple[str, ...] = ("park", "suburb")
@@ -44,27 +46,29 @@ def demo_choices() -> dict[str, tuple[str, ...]]:
 def loop_factory(
     config: SafelandConfig, *, perception_hz: float = 10.0
 ) -> Callable[[DemoSettings], Loop]:
-    """Builds the closed loop for a demo landing: the simulator's ClosedLoop when installed."""
-    try:
-        from safeland.sim.trial import ClosedLoop
-    except ImportError:
-        ClosedLoop = None
+    """Builds the simulator's closed loop (`safeland.sim.trial.ClosedLoop`) for a demo landing."""
+    from safeland.sim.trial import ClosedLoop
+
+    models: dict[str, Any] = {}
+
+    def segmenter(name: str) -> Any:
+        if name != "model":
+            return name  # "truth" | "noisy": the simulator builds them (seeded per landing)
+        if "model" not in models:  # load the shipped model once, on its first use
+            from safeland.segmentation import make_segmenter
+
+            models["model"] = make_segmenter(replace(config.segmentation, backend="model"))
+        return models["model"]
 
     def make(s: DemoSettings) -> Loop:
-        if ClosedLoop is not None:
-            return ClosedLoop(  # type: ignore[no-any-return]
-                config,
-                seed=s.seed,
-                scene=s.scene,
-                people=s.people,
-                segmenter=s.segmenter,
-                perception_hz=perception_hz,
-                sink=None,  # the session records each tick itself (one recorder per landing)
-            )
-        from .standin import StandInLoop
-
-        return StandInLoop(
-            config, seed=s.seed, scene=s.scene, people=s.people, perception_hz=perception_hz
+        return ClosedLoop(  # type: ignore[no-any-return]
+            config,
+            seed=s.seed,
+            scene=s.scene,
+            people=s.people,
+            segmenter=segmenter(s.segmenter),
+            perception_hz=perception_hz,
+            sink=None,  # the session records each tick itself (one recorder per landing)
         )
 
     return make

@@ -48,10 +48,19 @@ _TABLE = 'style="width:100%;border-collapse:collapse;font-size:0.8em"'
 def status_html(s: Snapshot) -> str:
     """Phase banner, behaviour-tree node statuses and the latency stamp the tests read."""
     color = PHASE_COLORS.get(s.phase, "#495057")
-    rows = "".join(
-        f"<tr><td>{html.escape(name)}</td>"
-        f'<td style="color:{_STATUS_COLORS.get(st, "#868e96")};text-align:right">{st}</td></tr>'
+    # the tree as compact chips, two per row: the node name coloured by its status
+    chips = "".join(
+        f'<span title="{st}" style="color:{_STATUS_COLORS.get(st, "#adb5bd")};'
+        f'white-space:nowrap;overflow:hidden;text-overflow:ellipsis">'
+        f"{'●' if st == 'RUNNING' else '○'} {html.escape(name)}</span>"
         for name, st in s.tree_status
+    )
+    legend = (
+        '<div style="font-size:0.68em;color:#868e96">tree: '
+        f'<span style="color:{_STATUS_COLORS["RUNNING"]}">running</span> · '
+        f'<span style="color:{_STATUS_COLORS["SUCCESS"]}">success</span> · '
+        f'<span style="color:{_STATUS_COLORS["FAILURE"]}">failure</span> · '
+        '<span style="color:#adb5bd">not ticked</span></div>'
     )
     extra = ""
     if s.done:
@@ -64,8 +73,9 @@ def status_html(s: Snapshot) -> str:
         f'font-weight:700;color:{color}">{s.phase.value}</div>'
         f'<div style="font-size:0.8em;color:#666">t = {s.t_s:6.1f} s · frame '
         f'<span id="sl-stamp" data-seq="{s.seq}" data-wall-ns="{s.wall_ns}">{s.seq}</span>'
-        f"</div>{extra}"
-        f"<table {_TABLE}>{rows}</table>"
+        f"</div>{extra}{legend}"
+        '<div style="display:grid;grid-template-columns:1fr 1fr;column-gap:6px;'
+        f'font-size:0.72em">{chips}</div>'
     )
 
 

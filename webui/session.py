@@ -244,6 +244,8 @@ class Session:
         recorder_factory: called with the landing number (0, 1, ...), returns a recorder or
             None; every tick, operator command and refusal of that landing is written to it.
         mode: "demo" or "live".
+        paced: sleep to the perception rate between steps (demo); a live loop's `step()` waits
+            for the next camera frame itself, so live runs unpaced.
     """
 
     def __init__(
@@ -256,12 +258,14 @@ class Session:
         perception_hz: float = 10.0,
         recorder_factory: Callable[[int], Any] | None = None,
         mode: str = "demo",
+        paced: bool = True,
         log_size: int = 200,
         trajectory_size: int = 600,
     ) -> None:
         if not (math.isfinite(perception_hz) and perception_hz > 0):
             raise ValueError("perception_hz must be positive")
         self.mode = mode
+        self.paced = paced
         self.config = config
         self.gate = gate
         self.settings = settings
@@ -453,6 +457,10 @@ class Session:
                         self.step_times.append(time.monotonic())
                         self._record_tick(tick)
                         self._publish(tick, loop)
+            if not self.paced:
+                if loop is None or loop.done or self._error is not None:
+                    self._stop.wait(self.period_s)  # nothing to step: do not spin
+                continue
             next_t += self.period_s
             delay = next_t - time.monotonic()
             if delay < -self.period_s:  # fell behind: do not burst to catch up

@@ -94,6 +94,9 @@ def test_demo_page_draws_and_phase_changes(demo: DemoApp, new_page: Any) -> None
     assert rgb.std() > 10, "3D canvas looks blank"
     assert len(np.unique(rgb.reshape(-1, 3), axis=0)) > 50
     ARTIFACTS.mkdir(exist_ok=True)
+    close = page.locator("button.mantine-Notification-closeButton")
+    if close.count():  # chromium's "software WebGL" notice covers the scene
+        close.first.click()
     page.screenshot(path=str(ARTIFACTS / "demo.png"))
     # the stamp the page shows is the session's latest (the page keeps up)
     seq = int(page.locator("#sl-stamp").get_attribute("data-seq") or 0)

@@ -1,0 +1,256 @@
+"""Measure the page's figures in real browsers: update rate, pipeline-to-browser latency,
+bandwidth per client, and the pipeline rate with and without browsers connected.
+
+    .venv/bin/python -m webui.measure --browsers 3 --seconds 20 --json artifacts/page_figures.json
+
+How: a demo runs in this process. Each snapshot carries `wall_ns` (time.time_ns() when the
+pipeline finished the frame); the page shows it in `#sl-stamp`, drawn in the same atomic viser
+update as the map image. In each headless chromium page a MutationObserver notes Date.now() when
+the stamp changes (same machine clock), so latency = arrival - wall_ns; Playwright counts the
+bytes of every websocket frame the page receives. The pipeline rate is the session's frames per
+second of wall-clock time, first with no browser, then with N browsers connected.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .demo import build_demo, demo_choices
+from .session import DemoSettings, NewLanding
+
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+
+_OBSERVER_JS = """() => {
+  window.__sl = [];
+  const seen = new Set();
+  const note = () => {
+    const e = document.getElementById('sl-stamp');
+    if (!e) return;
+    const seq = e.dataset.seq;
+    if (seen.has(seq)) return;
+    seen.add(seq);
+    window.__sl.push([Date.now(), Number(seq), Number(e.dataset.wallNs)]);
+  };
+  new MutationObserver(note).observe(document.body,
+    {subtree: true, childList: true, characterData: true, attributes: true});
+  note();
+}"""
+
+
+def _rate(times: list[float], t0: float, t1: float) -> float:
+    n = sum(1 for t in times if t0 <= t <= t1)
+    return n / (t1 - t0) if t1 > t0 else 0.0
+
+
+def _stalled_clients(port: int, n: int, stop: threading.Event) -> threading.Thread:
+    """`n` websocket clients that connect as viser clients and then never read (a browser that
+    froze or vanished without closing): the server must not slow the pipeline for them."""
+    import asyncio
+
+    import msgspec
+    import viser
+    import websockets
+
+    camera = {
+        "type": "ViewerCameraMessage",
+        "wxyz": [1.0, 0.0, 0.0, 0.0],
+        "position": [0.0, 0.0, 60.0],
+        "fov": 1.0,
+        "near": 0.1,
+        "far": 1000.0,
+        "image_height": 480,
+        "image_width": 640,
+        "look_at": [0.0, 0.0, 0.0],
+        "up_direction": [0.0, 0.0, 1.0],
+    }
+
+    async def one() -> None:
+        async with websockets.connect(
+            f"ws://127.0.0.1:{port}/",
+            subprotocols=[f"viser-v{viser.__version__}"],  # type: ignore[list-item]
+            max_queue=1,
+            max_size=None,
+        ) as ws:
+            await ws.send(msgspec.msgpack.encode(camera))
+            while not stop.is_set():  # never recv(): the TCP window fills and stays full
+                await asyncio.sleep(0.2)
+
+    async def all_() -> None:
+        await asyncio.gather(*(one() for _ in range(n)))
+
+    t = threading.Thread(target=lambda: asyncio.run(all_()), daemon=True)
+    t.start()
+    return t
+
+
+def measure(
+    *,
+    browsers: int,
+    seconds: float,
+    settings: DemoSettings,
+    chromium: str,
+    stalled: int = 3,
+    viewport: tuple[int, int] = (1280, 800),
+) -> dict[str, Any]:
+    """Run the demo, connect `browsers` pages for `seconds`, return the figures."""
+    from playwright.sync_api import sync_playwright
+
+    app = build_demo(port=0, pin="", settings=settings)
+    restarts = [0]
+    watching = threading.Event()
+
+    def restart_when_landed() -> None:  # keep frames flowing for the whole measurement
+        while not watching.wait(0.5):
+            loop = app.session.loop
+            if loop is not None and loop.done:
+                restarts[0] += 1
+                app.session.commands.put(NewLanding(settings))
+                time.sleep(2.0)
+
+    threading.Thread(target=restart_when_landed, daemon=True).start()
+    try:
+        time.sleep(3.0)  # warm-up (first frames, kernels)
+        t0 = time.monotonic()
+        time.sleep(seconds)
+        t1 = time.monotonic()
+        steps = list(app.session.step_times)
+        alone_hz = _rate(steps, t0, t1)
+        step_ms_alone = 1e3 * float(np.median(list(app.session.step_wall_s)[-int(seconds * 5) :]))
+        stalled_hz, stalled_connected = None, 0
+        if stalled:
+            stop_stalled = threading.Event()
+            th = _stalled_clients(app.station.port, stalled, stop_stalled)
+            time.sleep(3.0)
+            ts0 = time.monotonic()
+            time.sleep(seconds)
+            stalled_hz = _rate(list(app.session.step_times), ts0, time.monotonic())
+            stalled_connected = len(app.station.client_ids())
+            stop_stalled.set()
+            th.join(timeout=5.0)
+        with sync_playwright() as p:
+            b = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
+            pages, counters = [], []
+            for _ in range(browsers):
+                ctx = b.new_context(viewport={"width": viewport[0], "height": viewport[1]})
+                page = ctx.new_page()
+                counter = {"bytes": 0, "frames": 0}
+
+                def on_ws(ws: Any, c: dict[str, int] = counter) -> None:
+                    def rx(payload: Any) -> None:
+                        c["bytes"] += len(payload)
+                        c["frames"] += 1
+
+                    ws.on("framereceived", rx)
+
+                page.on("websocket", on_ws)
+                page.goto(app.station.url, wait_until="domcontentloaded")
+                page.wait_for_selector("#sl-stamp", timeout=60_000)
+                page.evaluate(_OBSERVER_JS)
+                pages.append(page)
+                counters.append(counter)
+            time.sleep(2.0)
+            for c in counters:
+                c["bytes"], c["frames"] = 0, 0
+            for page in pages:
+                page.evaluate("() => { window.__sl = []; }")
+            w0 = time.time()
+            t2 = time.monotonic()
+            time.sleep(seconds)
+            t3 = time.monotonic()
+            w1 = time.time()
+            clients = []
+            for page, c in zip(pages, counters):
+                rows = page.evaluate("() => window.__sl")
+                lat = [arr - wall / 1e6 for arr, _seq, wall in rows]
+                clients.append(
+                    {
+                        "updates": len(rows),
+                        "update_hz": len(rows) / (w1 - w0),
+                        "latency_ms_p50": float(np.percentile(lat, 50)) if lat else None,
+                        "latency_ms_p95": float(np.percentile(lat, 95)) if lat else None,
+                        "latency_ms_max": float(max(lat)) if lat else None,
+                        "mbit_s": c["bytes"] * 8 / 1e6 / (w1 - w0),
+                        "ws_frames": c["frames"],
+                    }
+                )
+            b.close()
+        steps = list(app.session.step_times)
+        with_hz = _rate(steps, t2, t3)
+        step_ms_with = 1e3 * float(np.median(list(app.session.step_wall_s)[-int(seconds * 5) :]))
+        draw_ms = 1e3 * float(np.median(app.station.draw_wall_s[-200:] or [0.0]))
+    finally:
+        watching.set()
+        app.stop()
+    return {
+        "loop": type(app.session.loop).__name__,
+        "settings": vars(settings) if hasattr(settings, "__dict__") else str(settings),
+        "seconds": seconds,
+        "browsers": browsers,
+        "pipeline_hz_no_browser": alone_hz,
+        "pipeline_hz_with_browsers": with_hz,
+        "pipeline_hz_with_stalled_clients": stalled_hz,
+        "stalled_clients": stalled,
+        "stalled_clients_connected": stalled_connected,
+        "viewport": list(viewport),
+        "loop_step_ms_median_no_browser": step_ms_alone,
+        "loop_step_ms_median_with_browsers": step_ms_with,
+        "draw_ms_median": draw_ms,
+        "new_landings": restarts[0],
+        "clients": clients,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line of the measurement."""
+    ap = argparse.ArgumentParser(prog="python -m webui.measure", description=__doc__)
+    ap.add_argument("--browsers", type=int, default=3)
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--people", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--segmenter", default="truth")
+    ap.add_argument("--chromium", default="/usr/bin/chromium")
+    ap.add_argument("--stalled", type=int, default=3, help="websocket clients that never read")
+    ap.add_argument("--viewport", default="1280x800", help="browser viewport WxH")
+    ap.add_argument("--json", metavar="OUT.json")
+    args = ap.parse_args(argv)
+    settings = DemoSettings(
+        seed=args.seed,
+        scene=demo_choices()["scene"][0],
+        people=args.people,
+        segmenter=args.segmenter,
+    )
+    w, h = (int(v) for v in args.viewport.lower().split("x"))
+    out = measure(
+        browsers=args.browsers,
+        seconds=args.seconds,
+        settings=settings,
+        chromium=args.chromium,
+        stalled=args.stalled,
+        viewport=(w, h),
+    )
+    text = json.dumps(out, indent=1, default=str)
+    print(text)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(text, encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
