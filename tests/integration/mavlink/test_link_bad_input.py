@@ -312,3 +312,15 @@ def test_cli_exits_2_when_the_vehicle_sends_no_telemetry() -> None:
         hb_only.close()
     assert r.returncode == 2
     assert "no LOCAL_POSITION_NED" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_autopilot_mismatch_is_a_clear_error() -> None:
+    port = free_udp_port()
+    with (
+        vehicle(f"udpin:127.0.0.1:{port}"),
+        pytest.raises(
+            LinkError, match="--autopilot ardupilot but the vehicle's HEARTBEAT says px4"
+        ),
+        link(f"udpout:127.0.0.1:{port}", autopilot="ardupilot") as lk,
+    ):
+        lk.connect(5.0)
