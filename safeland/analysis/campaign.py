@@ -52,6 +52,10 @@ class CampaignMetrics:
     false_positive_interventions: int
     latencies_s: list[float]
     latency_people: list[tuple[int, float]]
+    #: latencies of the intrusions whose person entered before the intervention (the rest were
+    #: pre-empted: the tree intervened on the person's cells first and they count as 0)
+    latencies_entered_s: list[float]
+    preempted: int
     time_to_land_s: list[float]
     fp_per_trial: list[int]
     outcomes: dict[str, int]
@@ -59,9 +63,9 @@ class CampaignMetrics:
     wall_s: float | None
     rows: list[dict[str, Any]] = field(default_factory=list)
 
-    def latency_stats(self) -> dict[str, float | int | None]:
-        """n, p50, p95, max and the share under one second."""
-        a = np.asarray(self.latencies_s, dtype=np.float64)
+    def latency_stats(self, entered: bool = False) -> dict[str, float | int | None]:
+        """n, p50, p95, max and the share under one second (all, or entered-only)."""
+        a = np.asarray(self.latencies_entered_s if entered else self.latencies_s, dtype=np.float64)
         if a.size == 0:
             return {"n": 0, "p50": None, "p95": None, "max": None, "under_1s": None}
         return {
@@ -91,6 +95,11 @@ class CampaignMetrics:
                 k: (round(v, 4) if isinstance(v, float) else v)
                 for k, v in self.latency_stats().items()
             },
+            "response_latency_entered_s": {
+                k: (round(v, 4) if isinstance(v, float) else v)
+                for k, v in self.latency_stats(entered=True).items()
+            },
+            "preempted_intrusions": self.preempted,
             "time_to_land_s": {
                 k: (round(v, 3) if v is not None else None) for k, v in self.time_stats().items()
             },
@@ -156,6 +165,8 @@ def campaign_metrics(results: dict[str, Any]) -> CampaignMetrics:
     successes = 0
     lat: list[float] = []
     lat_people: list[tuple[int, float]] = []
+    lat_in: list[float] = []
+    has_entered = any("latencies_entered_s" in t for t in trials)
     ttl: list[float] = []
     fps: list[int] = []
     rows = []
@@ -170,6 +181,10 @@ def campaign_metrics(results: dict[str, Any]) -> CampaignMetrics:
         ls = [v for v in (_num(x) for x in t.get("latencies_s") or ()) if v is not None]
         lat += ls
         lat_people += [(people, v) for v in ls]
+        if has_entered:
+            lat_in += [
+                v for v in (_num(x) for x in t.get("latencies_entered_s") or ()) if v is not None
+            ]
         tt = _num(t.get("time_to_land_s"))
         if ok and tt is not None:
             ttl.append(tt)
@@ -205,7 +220,13 @@ def campaign_metrics(results: dict[str, Any]) -> CampaignMetrics:
         k in t for t in trials for k in ("false_positive_interventions", "false_positives")
     )
     fp_total = sum(fps) if fp_known or not agg else _count(agg.get("false_positive_interventions"))
+    if not has_entered:
+        lat_in = list(lat)  # older RESULTS: every latency is an entered one
+    preempted = max(len(lat) - len(lat_in), 0)
     e2e = _num(agg.get("end_to_end_hz"))
+    stage_total = _num((agg.get("stage_ms_mean") or {}).get("total"))
+    if e2e is None and stage_total is not None and stage_total > 0:
+        e2e = 1000.0 / stage_total
     if e2e is None and rates:
         e2e = float(np.median(rates))
     return CampaignMetrics(
@@ -217,6 +238,8 @@ def campaign_metrics(results: dict[str, Any]) -> CampaignMetrics:
         false_positive_interventions=fp_total,
         latencies_s=lat,
         latency_people=lat_people,
+        latencies_entered_s=lat_in,
+        preempted=preempted,
         time_to_land_s=ttl,
         fp_per_trial=fps,
         outcomes=outcomes,
@@ -247,14 +270,27 @@ def campaign_report_html(name: str, c: CampaignMetrics) -> str:
     body += "</div>"
     under = ls["under_1s"]
     lat_ours = (
-        f"p50 {fmt(ls['p50'], 's')}, p95 {fmt(ls['p95'], 's')}, max {fmt(ls['max'], 's')}; "
-        f"{under * 100:.0f}% under 1 s"
+        f"p50 {fmt(ls['p50'], 's')}, p95 {fmt(ls['p95'], 's')}, max {fmt(ls['max'], 's')} over "
+        f"{ls['n']} intrusions; {under * 100:.0f}% under 1 s"
         if isinstance(under, float)
         else "no intrusion answered"
     )
+    le = c.latency_stats(entered=True)
+    if c.preempted:
+        lat_ours += (
+            f" ({c.preempted} pre-empted, counted as 0: the tree intervened on the person's map "
+            "cells before their centre crossed r_safe; the "
+            + (
+                f"{le['n']} that entered first: p50 {fmt(le['p50'], 's')}, "
+                f"max {fmt(le['max'], 's')})"
+                if le["n"]
+                else "others: none)"
+            )
+        )
     rate_ours = (
-        f"{c.end_to_end_hz:.1f} Hz compute-bound (median over trials of 1 / mean pipeline "
-        "time per frame on the machine that ran the campaign)"
+        f"{c.end_to_end_hz:.1f} Hz compute-bound (1 / mean pipeline time per frame, render "
+        "excluded, on the machine that ran the campaign; truth segmenter unless it says "
+        "otherwise)"
         if c.end_to_end_hz is not None
         else "not in RESULTS.json (see `safeland bench`)"
     )

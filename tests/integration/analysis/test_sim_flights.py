@@ -59,17 +59,24 @@ def _record(path: Path, **kw: object) -> TrialResult:
 def test_intrusion_latency_agrees_with_the_truth_monitor(tmp_path: Path) -> None:
     path = tmp_path / "intruder.mcap"
     res = _record(path, seed=2, people=4)  # the seed's intruder walks into the zone mid-descent
-    assert len(res.latencies_s) == 1
+    # the monitor's intrusions whose person entered the guarded zone and got an intervention
+    entered = [
+        i
+        for i in res.intrusions
+        if i.get("t_intervention_s") is not None and not i.get("preempted") and not i["late"]
+    ]
+    assert len(entered) == 1
+    sim = entered[0]
     m = flight_metrics(load_flight_streams(path, progress=False), r_safe_m=3.0)
     answered = [i for i in m.intrusions if i.latency_s is not None]
     assert len(answered) == 1
     it = answered[0]
-    sim = [i for i in res.intrusions if i["latency_s"] is not None][0]
     assert it.response == sim["intervention"]
     # the monitor samples people at 50 Hz, the recording at 5 Hz (entry interpolated between
     # frames); our latency also counts the intervention tick's compute time
     assert it.t_s == pytest.approx(sim["t_enter_s"], abs=0.03)
-    assert it.latency_s == pytest.approx(sim["latency_s"] + it.compute_ms / 1e3, abs=0.03)
+    truth_latency = sim["t_intervention_s"] - sim["t_enter_s"]
+    assert it.latency_s == pytest.approx(truth_latency + it.compute_ms / 1e3, abs=0.03)
     assert len(m.false_negatives) == res.false_negatives == 0
     assert len(m.false_positives) == res.false_positive_interventions == 0
     assert m.outcome == "landed" and res.outcome == "landed"

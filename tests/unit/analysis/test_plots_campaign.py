@@ -140,3 +140,18 @@ def test_campaign_bad_input(tmp_path: Path) -> None:
     bad.write_text(json.dumps({"trials": 3}))
     with pytest.raises(InvalidInputError, match="not a campaign"):
         load_results(bad)
+
+
+def test_preempted_latencies_are_counted_apart(tmp_path: Path) -> None:
+    t = _trial(0, 3, "landed", [0.0, 0.0, 0.42], 40.0, 0)
+    t["latencies_entered_s"] = [0.42]
+    p = tmp_path / "R.json"
+    p.write_text(json.dumps({"aggregate": {"stage_ms_mean": {"total": 20.0}}, "trials": [t]}))
+    c = campaign_metrics(load_results(p))
+    assert c.preempted == 2
+    assert c.latency_stats()["n"] == 3 and c.latency_stats(entered=True)["max"] == pytest.approx(
+        0.42
+    )
+    assert c.end_to_end_hz == pytest.approx(50.0)  # the aggregate's mean pipeline time wins
+    html = campaign_report_html("R.json", c)
+    assert "2 pre-empted" in html
