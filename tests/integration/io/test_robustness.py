@@ -189,3 +189,36 @@ def test_unparsable_and_unknown_schemas_skipped_per_channel(
     with pytest.raises(DecodeError, match="service"):
         src.decode(msgs[0])
     assert np.isfinite(frames[0].T_world_body).all()
+
+
+def test_random_damage_never_crashes(tmp_path: Path, recorded_flight: Recorded) -> None:
+    """Bit flips, zeroed runs and cuts anywhere: the reader recovers or refuses in one line."""
+    import random
+    import warnings
+
+    data = recorded_flight.path.read_bytes()
+    rng = random.Random(1234)
+    outcomes = {"read": 0, "refused": 0}
+    for i in range(40):
+        b = bytearray(data)
+        for _ in range(rng.randint(0, 12)):
+            b[rng.randrange(len(b))] ^= 1 << rng.randrange(8)
+        if rng.random() < 0.3:
+            p = rng.randrange(len(b))
+            n = min(rng.randint(1, 4000), len(b) - p)
+            b[p : p + n] = bytes(n)
+        if rng.random() < 0.5:
+            b = b[: rng.randrange(1, len(b))]
+        path = tmp_path / f"damaged_{i}.mcap"
+        path.write_bytes(bytes(b))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", SafelandWarning)
+            try:
+                with open_flight(path) as flight:
+                    for f in flight.frames(images=False):
+                        assert np.isfinite(f.T_world_body).all() and f.agl_m > 0
+                outcomes["read"] += 1
+            except RecordingError as err:
+                assert "\n" not in str(err)
+                outcomes["refused"] += 1
+    assert outcomes["read"] > 0
