@@ -168,6 +168,8 @@ def process_flight(
     from tqdm import tqdm
 
     cfg = config or SafelandConfig()
+    if out is not None and Path(out).resolve() == Path(path).resolve():
+        raise RecordingError(f"--out {out}: would overwrite the flight being read")
     wall0 = time.perf_counter()
     flight = open_flight(path, topics, config=cfg)
     with flight:

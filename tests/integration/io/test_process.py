@@ -104,3 +104,18 @@ def test_process_bad_topic_and_missing_truth(
     )
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "no such topic" in err
+    size = recorded_flight.path.stat().st_size
+    assert (
+        main(
+            [
+                "process",
+                "--no-progress",
+                str(recorded_flight.path),
+                "--out",
+                str(recorded_flight.path),
+            ]
+        )
+        == 2
+    )
+    assert "would overwrite" in capsys.readouterr().err
+    assert recorded_flight.path.stat().st_size == size
