@@ -6,6 +6,8 @@ The `mcap` library's readers stop at the first problem. This scanner walks the r
 - a file cut anywhere (no summary, a record cut in half) yields every message before the cut; a
   zstd or uncompressed chunk cut in half still yields the messages it holds before the cut;
 - a chunk whose CRC does not match is skipped, the rest is read;
+- damaged record framing (a bad length or opcode) in a file whose summary survived is skipped by
+  resuming at the next chunk the summary's chunk index lists;
 - schemas and channels are taken from wherever they appear (chunks, data section, summary).
 
 Problems are collected in `ScanReport.problems` (one line each); the caller decides to warn.
@@ -27,6 +29,7 @@ __all__ = ["MAGIC", "McapChannel", "McapSchema", "McapScanner", "ScanReport"]
 MAGIC = b"\x89MCAP0\r\n"
 
 _OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 1, 2, 3, 4, 5, 6
+_OP_CHUNK_INDEX = 0x08
 _OP_DATA_END = 0x0F
 _U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
 _REC = struct.Struct("<BQ")
@@ -136,6 +139,9 @@ class McapScanner:
         self.schemas: dict[int, McapSchema] = {}
         self.channels: dict[int, McapChannel] = {}
         self.profile = ""
+        self._resync: list[int] = []
+        #: chunk start -> record length (opcode + length + body), from the summary
+        self._chunk_len: dict[int, int] = {}
 
     def scan(
         self, want: Callable[[int], bool] | None = None
@@ -151,6 +157,7 @@ class McapScanner:
         with open(self.path, "rb") as f:
             mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
         buf = memoryview(mm)
+        self._resync = self._chunk_starts(buf)
         yield from self._records(buf, len(MAGIC), len(buf), rep, want, top=True)
         if not rep.summary and not rep.truncated:
             rep.truncated = True
@@ -176,6 +183,23 @@ class McapScanner:
             op, length = _REC.unpack_from(buf, pos)
             body = pos + 9
             stop = body + length
+            known = self._chunk_len.get(pos) if top else None
+            if known is not None and (op != _OP_CHUNK or 9 + length != known):
+                # the index knows this chunk's extent: skip exactly that chunk
+                rep.bad_chunks += 1
+                rep.problems.append(f"{self.path.name}: chunk at byte {pos} skipped (bad header)")
+                pos += known
+                continue
+            if top and (stop > end or op == 0 or 0x0F < op < 0x80):
+                nxt = self._next_chunk(pos)
+                if nxt is not None:  # damaged framing in a file with an index: skip to a chunk
+                    rep.bad_chunks += 1
+                    rep.problems.append(
+                        f"{self.path.name}: damaged record at byte {pos}; resumed at the next "
+                        f"indexed chunk (byte {nxt})"
+                    )
+                    pos = nxt
+                    continue
             if stop > end:
                 if not top:
                     raise _CutError
@@ -209,6 +233,47 @@ class McapScanner:
             pos = stop
         if top and not rep.summary:
             rep.truncated = True
+
+    def _next_chunk(self, pos: int) -> int | None:
+        for start in self._resync:
+            if start > pos:
+                return start
+        return None
+
+    def _chunk_starts(self, buf: memoryview) -> list[int]:
+        """Chunk offsets from the summary's chunk indexes (empty when there is no valid footer);
+        schemas and channels of the summary are registered too."""
+        n = len(buf)
+        foot = n - len(MAGIC) - 29
+        if foot < len(MAGIC) or bytes(buf[n - len(MAGIC) :]) != MAGIC:
+            return []
+        op, length = _REC.unpack_from(buf, foot)
+        if op != _OP_FOOTER or length != 20:
+            return []
+        (summary_start,) = _U64.unpack_from(buf, foot + 9)
+        if not (len(MAGIC) < summary_start < foot):
+            return []
+        starts: list[int] = []
+        pos = summary_start
+        try:
+            while pos + 9 <= foot:
+                op, length = _REC.unpack_from(buf, pos)
+                rec = buf[pos + 9 : pos + 9 + length]
+                if pos + 9 + length > foot:
+                    break
+                if op == _OP_SCHEMA:
+                    self._schema(rec)
+                elif op == _OP_CHANNEL:
+                    self._channel(rec)
+                elif op == _OP_CHUNK_INDEX:
+                    start, clen = struct.unpack_from("<QQ", rec, 16)
+                    if len(MAGIC) <= start < summary_start and start + clen <= summary_start:
+                        starts.append(int(start))
+                        self._chunk_len[int(start)] = int(clen)
+                pos += 9 + length
+        except (_CutError, struct.error):
+            return sorted(starts)
+        return sorted(starts)
 
     def _cut(self, rep: ScanReport, pos: int, what: str) -> None:
         rep.truncated = True

@@ -222,3 +222,26 @@ def test_random_damage_never_crashes(tmp_path: Path, recorded_flight: Recorded) 
                 assert "\n" not in str(err)
                 outcomes["refused"] += 1
     assert outcomes["read"] > 0
+
+
+def test_damaged_chunk_header_skips_just_that_chunk(
+    tmp_path: Path, synthetic_frames: list[Frame]
+) -> None:
+    """A chunk's length field overwritten: the summary's chunk index resynchronises the scan."""
+    rec = record(tmp_path / "z.mcap", synthetic_frames, chunk_size=200_000)
+    chunks = _chunks(rec.path)
+    start, length, _ = chunks[1]
+    data = bytearray(rec.path.read_bytes())
+    data[start + 1 : start + 9] = (10**12).to_bytes(8, "little")  # absurd record length
+    bad = tmp_path / "badlen.mcap"
+    bad.write_bytes(bytes(data))
+    with open_flight(rec.path) as flight:
+        stamps_all = [f.stamp_ns for f in flight.frames(images=False)]
+    with pytest.warns(SafelandWarning, match=r"1 corrupt chunk\(s\) skipped"):
+        flight = open_flight(bad)
+    with flight:
+        stamps = [f.stamp_ns for f in flight.frames(images=False)]
+        assert not flight.truncated
+    assert 0 < len(stamps) < len(stamps_all)
+    assert set(stamps) < set(stamps_all)
+    assert stamps[-1] == stamps_all[-1]  # chunks after the damaged one were read
