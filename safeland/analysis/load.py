@@ -18,7 +18,7 @@ import numpy.typing as npt
 
 from ..classes import DYNAMIC_CLASSES
 from ..config import SafelandConfig
-from ..errors import RecordingError
+from ..errors import RecordingError, SafelandWarning
 from ..geometry import pixels_to_ground
 from ..pipeline import Frame
 from .streams import EventSample, FlightStreams, FrameSample, GridSample, StateSample
@@ -171,6 +171,9 @@ def load_flight_streams(
         topic_counts=counts,
         has_truth=has_truth,
         has_segmentation=has_seg and any(f.seg_dynamic_xy_m is not None for f in frames),
-        problems=[str(w.message) for w in caught],
+        problems=[str(w.message) for w in caught if issubclass(w.category, SafelandWarning)],
     )
+    for w in caught:  # not ours: pass them on unchanged
+        if not issubclass(w.category, SafelandWarning):
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     return streams

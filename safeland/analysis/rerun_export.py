@@ -15,6 +15,7 @@ Entities (timeline `flight_time`, seconds from the recording's start, and `stamp
 | `world/people` | Points3D | simulator truth people |
 | `phase`, `events` | TextLog | phase changes; interventions, operator actions |
 | `metrics/agl_m`, `metrics/latency_s` | Scalars | AGL; response latency at each intervention |
+| `recording/problems` | TextLog (static) | reader warnings (truncation, skipped channels) |
 
 Rerun is imported here only (never by the package's other modules), and nothing is spawned: the
 stream goes straight to the file.
@@ -22,6 +23,7 @@ stream goes straight to the file.
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +31,7 @@ import numpy as np
 
 from ..classes import CLASS_NAMES, PALETTE_RGB, UNKNOWN
 from ..config import SafelandConfig
-from ..errors import RecordingError
+from ..errors import RecordingError, SafelandWarning
 from ..geometry import quat_from_rot
 
 __all__ = ["export_rerun"]
@@ -89,7 +91,11 @@ def export_rerun(
             rr.LineStrips3D([streams.track_xyz_m], colors=[(20, 20, 20)], radii=[0.05]),
             static=True,
         )
-    with open_flight(p, config=cfg, require=()) as flight:
+    with warnings.catch_warnings():
+        # the same reader warnings were collected into `streams.problems` above
+        warnings.simplefilter("ignore", SafelandWarning)
+        flight = open_flight(p, config=cfg, require=())
+    with flight:
         bar: Any = None
         if progress:
             from tqdm import tqdm
@@ -193,6 +199,9 @@ def export_rerun(
         if intr.response_ns is not None and intr.latency_s is not None:
             at(intr.response_ns)
             rec.log("metrics/latency_s", rr.Scalars(intr.latency_s))
+    for problem in streams.problems:
+        rec.log("recording/problems", rr.TextLog(problem, level="WARN"), static=True)
     rec.flush()
     rec.disconnect()
+    counts["problems"] = len(streams.problems)
     return counts

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -25,6 +26,12 @@ def run(args: argparse.Namespace) -> int:
     from ..config import load_config
 
     counts = export_rerun(args.flight, args.out, config=load_config(args.config))
+    if counts.get("problems"):
+        print(
+            f"safeland: warning: {counts['problems']} recording problem(s), logged to "
+            "/recording/problems",
+            file=sys.stderr,
+        )
     print(
         f"export-rerun: {counts['frames']} frames, {counts['grids']} maps, "
         f"{counts['events']} events -> {args.out}"

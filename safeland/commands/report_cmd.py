@@ -70,6 +70,8 @@ def run(args: argparse.Namespace) -> int:
         from ..analysis.metrics import flight_metrics
 
         streams = load_flight_streams(src, config=cfg)
+        for problem in streams.problems:  # also in the report
+            print(f"safeland: warning: {problem}", file=sys.stderr)
         m = flight_metrics(streams, r_safe_m=cfg.spots.r_safe_m)
         _write(out, flight_report_html(streams, m))
         figures = m.to_json()

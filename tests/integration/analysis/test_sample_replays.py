@@ -115,3 +115,18 @@ def test_clean_landing_reports_nothing(tmp_path: Path, capsys: pytest.CaptureFix
     assert m["outcome"] == "landed"
     assert m["intrusions"] == m["false_positives"] == m["false_negatives"] == []
     assert m["rates_hz"]["camera"] == pytest.approx(5.0, rel=0.02)
+
+
+def test_truncated_replay_still_reports_and_says_so(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    data = _replay("pause_resume.mcap").read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.6)])  # as if the recorder died mid-flight
+    html, js = tmp_path / "r.html", tmp_path / "m.json"
+    assert main(["report", str(cut), "--out", str(html), "--json", str(js)]) == 0
+    err = capsys.readouterr().err
+    assert "truncated" in err
+    m = json.loads(js.read_text())
+    assert m["outcome"] == "not_landed" and 5.0 < m["duration_s"] < 41.0
+    assert "truncated" in html.read_text(encoding="utf-8")
