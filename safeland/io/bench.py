@@ -82,6 +82,10 @@ def bench_io() -> dict[str, Any]:
                 "frames_pass_mb_s": round(size_mb / w_f, 1),
                 "frames_with_jpeg_decode_mb_s": round(size_mb / w_img, 1),
                 "jpeg_decode_ms_per_frame": round(1e3 * (w_img - w_f) / max(n, 1), 3),
+                "index_pass_mb_per_cpu_s": round(size_mb / max(c_idx, 1e-9), 1),
+                "frames_pass_mb_per_cpu_s": round(size_mb / max(c_f, 1e-9), 1),
+                "frames_with_jpeg_mb_per_cpu_s": round(size_mb / max(c_img, 1e-9), 1),
+                "jpeg_decode_cpu_ms_per_frame": round(1e3 * (c_img - c_f) / max(n, 1), 3),
                 "cpu_s": {
                     "index": round(c_idx, 3),
                     "frames": round(c_f, 3),
