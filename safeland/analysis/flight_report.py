@@ -530,18 +530,21 @@ def flight_report_html(s: FlightStreams, m: FlightMetrics) -> str:
     """The whole flight report page."""
     ops = ""
     if m.operator_actions:
-        ops = table(
-            ["t (s)", "command", "client", "reason"],
-            [
+        rows = []
+        for e in m.operator_actions:
+            accepted = e.data.get("accepted")
+            rows.append(
                 [
                     f"{s.t_s(e.stamp_ns):.2f}",
+                    e.kind,
                     str(e.data.get("command", "")),
-                    str(e.data.get("client", "")),
+                    str(e.data.get("client_id", e.data.get("client", ""))),
+                    "-" if accepted is None else ("yes" if accepted else "refused"),
                     e.reason,
                 ]
-                for e in m.operator_actions
-            ],
-            numeric=(0,),
+            )
+        ops = "<h3>Operator actions</h3>" + table(
+            ["t (s)", "event", "command", "client", "accepted", "reason"], rows, numeric=(0,)
         )
     else:
         ops = "<p class='note'>No operator actions.</p>"

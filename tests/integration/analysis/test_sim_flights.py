@@ -101,3 +101,32 @@ def test_false_blob_costs_one_abort_and_the_report_measures_the_delay(tmp_path: 
     assert fp.duration_s == pytest.approx(delay, abs=0.5)
     clean = flight_metrics(load_flight_streams(tmp_path / "clean.mcap", progress=False))
     assert clean.false_positives == [] and clean.interventions == []
+
+
+def test_operator_pause_is_an_operator_action_not_an_intervention(tmp_path: Path) -> None:
+    from safeland.analysis.flight_report import flight_report_html
+    from safeland.operator import Pause, Resume
+
+    path = tmp_path / "operator.mcap"
+    with Recorder(path) as rec:
+        loop = ClosedLoop(_config(), seed=4, people=0, altitude_m=20.0, perception_hz=5.0, sink=rec)
+        try:
+            sent: list[str] = []
+            for tick in loop:
+                if tick.t_s >= 6.0 and not sent:
+                    loop.submit(Pause(client_id="op1", stamp_ns=tick.frame.stamp_ns))
+                    sent.append("pause")
+                elif tick.t_s >= 8.0 and sent == ["pause"]:
+                    loop.submit(Resume(client_id="op1", stamp_ns=tick.frame.stamp_ns))
+                    sent.append("resume")
+        finally:
+            loop.close()
+    assert loop.result is not None and loop.result.outcome == "landed"
+    s = load_flight_streams(path, progress=False)
+    m = flight_metrics(s, r_safe_m=3.0)
+    assert m.interventions == [] and m.false_positives == [] and m.intrusions == []
+    commands = [e.data.get("command") for e in m.operator_actions if e.kind == "operator"]
+    assert commands == ["Pause", "Resume"]
+    assert any(e.kind == "pause" and e.data.get("source") == "operator" for e in m.operator_actions)
+    html = flight_report_html(s, m)
+    assert "op1" in html and "operator pause" in html and "OPERATOR_HOLD" in html
