@@ -13,6 +13,7 @@ import numpy.typing as npt
 
 __all__ = ["Raw", "fmt", "page", "png_data_uri", "table"]
 
+SVG_NS = "http://www.w3.org/2000/svg"
 _CSS = """
 body{font-family:system-ui,Segoe UI,Helvetica,Arial,sans-serif;margin:24px auto;max-width:920px;
 color:#1d1d1f;background:#fafafa;line-height:1.4}
@@ -83,7 +84,11 @@ def png_data_uri(rgb: npt.NDArray[np.uint8]) -> str:
 
 
 def page(title: str, body: str) -> str:
-    """A complete HTML document with the report CSS."""
+    """A complete HTML document with the report CSS.
+
+    Inline SVG needs no namespace in HTML5; dropping it leaves the page without a single URL.
+    """
+    body = body.replace(f" xmlns='{SVG_NS}'", "")
     return (
         "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
         f"<title>{escape(title)}</title><style>{_CSS}</style></head><body>{body}</body></html>\n"

@@ -94,6 +94,7 @@ def test_intrusion_latency_matches_the_recorded_events(
     assert f"{it['latency_s']:.3f} s" in html
     assert "person in the landing zone" in html
     assert not re.search(r"(src|href)\s*=\s*['\"]?(https?:|//)", html)
+    assert "http" not in html  # not even an SVG namespace: nothing that could be fetched
     assert html.count("<svg") >= 4 and html.count("data:image/png;base64,") >= 3
 
 
