@@ -107,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
     from ..behavior import LandingTree
     from ..config import load_config
     from ..errors import InvalidInputError, SafelandError
-    from ..io.camera_source import open_camera
+    from ..io.camera_source import SimCameraSpec, open_camera
     from ..io.live import LiveLoop, run_headless
     from ..io.mavlink import MavlinkLink
     from ..pipeline import LandingPipeline
@@ -130,12 +130,18 @@ def run(args: argparse.Namespace) -> int:
     camera = None
     recorder = None
     try:
+        # a bad camera is an error before any vehicle is touched
+        if args.camera.startswith("sim:"):
+            SimCameraSpec.parse(args.camera)
+        else:
+            camera = open_camera(args.camera, config=cfg.camera)
         state = link.connect(args.connect_timeout)
         log(
             f"connected: {state.autopilot} system {state.system_id}, mode {state.mode}, "
             f"MAVLink {state.mavlink_version}"
         )
-        camera = open_camera(args.camera, link=link, config=cfg.camera)
+        if camera is None:
+            camera = open_camera(args.camera, link=link, config=cfg.camera)
         camera.start()
         pipeline = LandingPipeline(
             cfg, segmenter=_segmenter(cfg, camera.has_truth, log), behavior=LandingTree(cfg)
@@ -186,7 +192,7 @@ def run(args: argparse.Namespace) -> int:
         if recorder is not None:
             recorder.close()
     final = link.state()
-    summary = {"stats": stats.to_json(), "link": final.to_json(), "events": loop.events}
+    summary = {"stats": stats.to_json(), "link": final.to_json(), "events": list(loop.events)}
     log(
         f"{stats.frames} frames at {stats.frame_hz:.1f} Hz; telemetry->decision latency p50 "
         f"{stats.latency_ms_p50:.1f} ms p95 {stats.latency_ms_p95:.1f} ms; "

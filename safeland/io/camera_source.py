@@ -18,6 +18,7 @@ import contextlib
 import math
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
@@ -304,8 +305,8 @@ class SimCamera(_ThreadedSource):
         self._world: Any = None
         self._world_key: tuple[int, str] | None = None
         self._rng = np.random.default_rng(self.spec.seed or 0)
-        #: wall time spent rendering each frame, seconds
-        self.render_s: list[float] = []
+        #: wall time spent rendering the latest frames, seconds
+        self.render_s: deque[float] = deque(maxlen=1000)
 
     def _world_for(self) -> Any:
         from ..sim.world import SCENES, World

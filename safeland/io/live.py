@@ -159,7 +159,8 @@ class LiveLoop:
         self._last_phase: Phase | None = None
         self._recorded_phase: Phase | None = None
         self.latest_decision: Decision | None = None
-        self.events: list[dict[str, Any]] = []
+        #: everything logged (link, guard, commands, tree events), newest last
+        self.events: deque[dict[str, Any]] = deque(maxlen=20_000)
         link.add_listener(self._wake.set)
 
     # ----------------------------------------------------------------- lifecycle
