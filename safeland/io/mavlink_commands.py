@@ -184,6 +184,14 @@ class FlightMode:
         return self.custom_mode == ARDU_GUIDED
 
     @property
+    def holding(self) -> bool:
+        """True in a mode that holds position (PX4 AUTO.LOITER; ArduPilot LOITER, BRAKE,
+        POSHOLD): a failsafe the station may take the vehicle back from."""
+        if self.autopilot is Autopilot.PX4:
+            return self.custom_mode == px4_custom_mode(PX4_MAIN_AUTO, PX4_AUTO_LOITER)
+        return self.custom_mode in (ARDU_LOITER, 16, 17)
+
+    @property
     def landing(self) -> bool:
         """True in the autopilot's land mode."""
         if self.autopilot is Autopilot.PX4:
@@ -494,10 +502,20 @@ class CommandPlanner:
         if prev is not None and prev.external_control and self._engaged and not self._land_sent:
             # the first HEARTBEAT after a loss may show the failsafe mode entered during it
             failsafe = self._link_lost_at_s is not None or now_s - self._restored_at_s < 3.0
-            if failsafe:
+            if failsafe and mode.holding:
                 self._engaged = False
                 self._events.append(
                     PlanEvent("mode", f"vehicle left {prev.name} for {mode.name} during link loss")
+                )
+            elif failsafe:
+                # its own failsafe chose to land or return: never take the vehicle back from that
+                self._taken_over = True
+                self._events.append(
+                    PlanEvent(
+                        "takeover",
+                        f"vehicle left {prev.name} for {mode.name} during link loss (its "
+                        "failsafe): the ground station stops commanding",
+                    )
                 )
             else:
                 self._taken_over = True

@@ -164,3 +164,14 @@ def test_hold_latches_the_position_where_it_began() -> None:
     pl.set_command(Command(CommandKind.HOLD), (1.5, 2.5, 7.5))  # still the first point
     sp, _ = pl.poll(0.0, (1.5, 2.5, 7.5))
     assert sp is not None and (sp.east_m, sp.north_m, sp.down_m) == (1.0, 2.0, -8.0)
+
+
+def test_a_failsafe_land_or_return_during_link_loss_is_never_overridden() -> None:
+    pl = CommandPlanner(Autopilot.PX4)
+    pl.on_mode(PX4_OFFBOARD, 0.0)
+    pl.set_command(Command(CommandKind.SETPOINT, 0.0, 0.0, 10.0), (0.0, 0.0, 10.0))
+    pl.link_lost(1.0)
+    pl.on_mode(FlightMode(Autopilot.PX4, ARMED, px4_custom_mode(4, 5)), 1.5)  # AUTO.RTL
+    assert pl.taken_over
+    pl.link_restored(3.0)
+    assert pl.poll(3.1, (0, 0, 10)) == (None, [])
