@@ -426,6 +426,17 @@ def _false(s: FlightStreams, m: FlightMetrics) -> str:
         )
     else:
         html += "<p class='note'>None: every intrusion got an intervention.</p>"
+    if m.late_intrusions:
+        html += (
+            "<h3>Late intrusions</h3><p class='note'>People in the zone after the commit at the "
+            "landing altitude, when the tree makes no more decisions (by design; not false "
+            "negatives).</p>"
+        )
+        html += table(
+            ["entry (s)", "in zone for", "closest to the spot"],
+            [[f"{t:.2f}", fmt(d, "s"), fmt(c, "m")] for t, d, c in m.late_intrusions],
+            numeric=(0, 1, 2),
+        )
     return html
 
 

@@ -171,6 +171,8 @@ class FlightMetrics:
     counts: dict[str, int] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     unsafe_people: int = 0
+    #: (t_s, duration_s, closest_m) of people in the zone after the commit (not false negatives)
+    late_intrusions: list[tuple[float, float, float]] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         """`{"outcome", "duration_s", "intrusions", "false_positives", "false_negatives",
@@ -248,6 +250,27 @@ def _entry_ns(
         return f.stamp_ns
     a = (d0 - r_m) / (d0 - d1)
     return int(prev.stamp_ns + a * (f.stamp_ns - prev.stamp_ns))
+
+
+def _late_episodes(s: FlightStreams, r_m: float) -> list[_Episode]:
+    """People within r of the spot after the commit (LANDING): no decisions by design."""
+    eps: list[_Episode] = []
+    cur: _Episode | None = None
+    for f in s.frames:
+        st = s.state_before(f.stamp_ns)
+        spot = st.selected_xy_m if st is not None and st.phase == "LANDING" else None
+        d = min_distance_m(f.people_xy_m, spot) if spot is not None else math.inf
+        if d <= r_m and spot is not None:
+            if cur is None:
+                cur = _Episode(f.stamp_ns, f.stamp_ns, spot, phase="LANDING")
+            cur.end_ns, cur.min_d = f.stamp_ns, min(cur.min_d, d)
+        elif cur is not None:
+            cur.end_ns = f.stamp_ns
+            eps.append(cur)
+            cur = None
+    if cur is not None:
+        eps.append(cur)
+    return eps
 
 
 def _truth_episodes(s: FlightStreams, r_m: float) -> list[_Episode]:
@@ -697,6 +720,10 @@ def flight_metrics(
         counts=dict(s.topic_counts),
         notes=notes,
         unsafe_people=unsafe,
+        late_intrusions=[
+            (s.t_s(e.start_ns), (e.end_ns - e.start_ns) / 1e9, e.min_d)
+            for e in (_late_episodes(s, r_truth) if s.has_truth else [])
+        ],
     )
 
 

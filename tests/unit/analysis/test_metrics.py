@@ -252,3 +252,13 @@ def test_state_json_round_trip() -> None:
     assert EventSample.from_json({"kind": "pause"}) is None
     e = EventSample.from_json({"stamp_ns": 3, "kind": "pause", "reason": "r", "agl_m": 4.0})
     assert e is not None and e.data == {"agl_m": 4.0}
+
+
+def test_person_after_the_commit_is_a_late_intrusion() -> None:
+    people = {round(k / 10, 3): (SPOT[0] + 1.0, SPOT[1]) for k in range(60, 80)}
+    s = _streams(people=people, phases=[(0.0, "DESCEND"), (5.0, "LANDING")])
+    m = flight_metrics(s, r_safe_m=3.0)
+    assert m.intrusions == [] and m.false_negatives == []
+    assert len(m.late_intrusions) == 1
+    t, dur, closest = m.late_intrusions[0]
+    assert t == pytest.approx(6.0) and dur == pytest.approx(2.0, abs=0.11) and closest == 1.0
