@@ -8,10 +8,12 @@ recorded one at the same stamp (phase, selected spot within one map cell).
 from __future__ import annotations
 
 import math
+import queue
 import sys
+import threading
 import time
-from collections.abc import Mapping
-from dataclasses import dataclass, field
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +22,7 @@ import numpy as np
 from ..config import SafelandConfig
 from ..decision import Decision
 from ..errors import RecordingError, SegmentationError
-from ..pipeline import Behavior, LandingPipeline
+from ..pipeline import Behavior, Frame, LandingPipeline
 from ..segmentation.base import Segmenter
 from .reader import Flight, open_flight
 from .sources import RawMessage
@@ -102,6 +104,8 @@ class ProcessTimings:
 
     index_s: float = 0.0
     decode_s: float = 0.0
+    #: segmentation run ahead in the reader thread (not in `pipeline_s`)
+    prefetch_segment_s: float = 0.0
     pipeline_s: float = 0.0
     write_s: float = 0.0
     stages_ms: dict[str, float] = field(default_factory=dict)
@@ -110,6 +114,7 @@ class ProcessTimings:
         return {
             "index_s": round(self.index_s, 4),
             "decode_s": round(self.decode_s, 4),
+            "prefetch_segment_s": round(self.prefetch_segment_s, 4),
             "pipeline_s": round(self.pipeline_s, 4),
             "write_s": round(self.write_s, 4),
             "pipeline_stages_ms_total": {k: round(v, 2) for k, v in self.stages_ms.items()},
@@ -145,6 +150,63 @@ class _Copier:
         self.seconds += time.perf_counter() - t0
 
 
+class _Prefetch:
+    """Reads (and, given a segmenter, segments) frames in a thread, a few frames ahead.
+
+    The pipeline then finds each frame's softmax precomputed (`Frame.softmax`), so reading, JPEG
+    decoding and segmentation overlap the mapping (numba and onnxruntime release the GIL). The
+    results are the same as segmenting inside `LandingPipeline.step`.
+    """
+
+    _END = object()
+
+    def __init__(self, frames: Iterator[Frame], segmenter: Segmenter | None, depth: int = 4):
+        self._frames = frames
+        self._seg = segmenter
+        self._q: queue.Queue[Any] = queue.Queue(maxsize=depth)
+        self._stop = threading.Event()
+        self.segment_s = 0.0
+        self._thread = threading.Thread(target=self._run, name="process-prefetch", daemon=True)
+        self._thread.start()
+
+    def _put(self, item: Any) -> bool:
+        while not self._stop.is_set():
+            try:
+                self._q.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def _run(self) -> None:
+        try:
+            for frame in self._frames:
+                if self._seg is not None:
+                    t0 = time.perf_counter()
+                    seg = self._seg.segment(frame)
+                    self.segment_s += time.perf_counter() - t0
+                    frame = replace(frame, softmax=seg.probs, softmax_camera=seg.camera)
+                if not self._put(frame):
+                    return
+            self._put(self._END)
+        except BaseException as err:  # handed to the consumer, raised there
+            self._put(err)
+
+    def __iter__(self) -> Iterator[Frame]:
+        while True:
+            item = self._q.get()
+            if item is self._END:
+                return
+            if isinstance(item, BaseException):
+                raise item
+            yield item
+
+    def close(self) -> None:
+        """Stop the thread (after the loop ended or failed)."""
+        self._stop.set()
+        self._thread.join(timeout=10)
+
+
 def process_flight(
     path: str | Path,
     *,
@@ -153,6 +215,7 @@ def process_flight(
     out: str | Path | None = None,
     topics: Mapping[str, str] | None = None,
     progress: bool = True,
+    prefetch_segmentation: bool = True,
 ) -> dict[str, Any]:
     """Run the pipeline on every frame of a recording and return the summary.
 
@@ -215,6 +278,8 @@ def process_flight(
             else (),
             on_message=copier,
         )
+        prefetch = _Prefetch(frames, seg if prefetch_segmentation else None)
+        frames = iter(prefetch)
         bar = tqdm(
             total=flight.camera_count,
             unit="frame",
@@ -291,12 +356,14 @@ def process_flight(
                 bar.update(1)
                 account(d)
         finally:
+            prefetch.close()
             bar.close()
             if rec is not None:
                 t1 = time.perf_counter()
                 rec.close()
                 tm.write_s += time.perf_counter() - t1
         tm.decode_s = flight.decode_s
+        tm.prefetch_segment_s = prefetch.segment_s
         if copier is not None:
             tm.write_s += copier.seconds
         wall = time.perf_counter() - wall0
