@@ -13,6 +13,10 @@ station has to get right:
   outside GUIDED are ignored and never ACKed (ArduPilot ACKs no setpoint). Telemetry:
   LOCAL_POSITION_NED, ATTITUDE, DISTANCE_SENSOR, TERRAIN_REPORT, EXTENDED_SYS_STATE.
 
+The vehicle is `safeland.sim.vehicle.KinematicVehicle`, the people a `safeland.sim.people.Crowd`.
+The vehicle cannot know which spot the ground station chose, so its intruders walk into the zone it
+is being brought down onto: under a descending setpoint (or under the vehicle in land mode).
+
 Simulator truth rides on standard messages the ground station reads only for the `sim:` camera:
 people positions (world ENU) as DEBUG_FLOAT_ARRAY "sim_people" [count, x0, y0, ...] (MAVLink 2
 only) and the world as NAMED_VALUE_INT "sim_seed" / "sim_scene".
