@@ -4,25 +4,32 @@ negatives, outcome, rates, stage timings (DESIGN step 7). Pure functions, no I/O
 Definitions (times are recording stamps; `r` = r_safe):
 
 - *Intrusion* (with truth `/sim/people`): a person whose centre comes within `r + person_radius`
-  of the selected spot while the tree monitors the zone (phase APPROACH, DESCEND or PAUSED before
-  the frame arrives). It ends when the zone is clear again, the spot changes or monitoring stops.
-  Without truth, an intrusion is a run of frames whose recorded segmentation puts a dynamic-class
-  pixel inside the zone (or, without a segmentation topic, map grids with dynamic cells there).
-- *Response*: the first pause / abort / reroute event from `pre_s` before the entry to `post_s`
-  after the intrusion ends. `latency = detection_delay + processing_delay`, where the detection
-  delay runs from the entry to the first frame whose segmentation shows the obstacle in the zone
-  (falling back on the first map grid, else the response frame) and the processing delay from that
-  frame's stamp to the intervention's stamp plus the intervention tick's compute time
+  (default 0, as the simulator's truth monitor counts it) of the selected spot while the tree
+  guards the zone (phase APPROACH, DESCEND or PAUSED before the frame arrives). The entry time is
+  interpolated between the last frame outside and the first inside. It ends when the zone is clear
+  again, the spot changes or guarding stops. Without truth, an intrusion is a run of frames whose
+  recorded segmentation puts a dynamic-class pixel inside the zone (or, without a segmentation
+  topic, map grids with dynamic cells there). People in the zone after the commit (LANDING) are
+  *late intrusions*, listed apart: the tree makes no more decisions then, by design.
+- *Intervention*: a pause or abort raised by the pipeline (`source` not "operator"; the tree's
+  "reroute" is the new selection after an abort, not an intervention of its own).
+- *Response*: the first intervention from `pre_s` before the entry to `post_s` after the
+  intrusion ends. `latency = detection_delay + processing_delay`, where the detection delay runs
+  from the entry to the first frame whose segmentation shows the obstacle in the zone (falling
+  back on the first map grid, else the response frame) and the processing delay from that frame's
+  stamp to the intervention's stamp plus the intervention tick's compute time
   (`timings_ms.total`). Without truth the detection delay is unknown (None) and
   `latency = processing_delay`.
-- *False negative*: an intrusion with no response.
-- *False positive* (needs truth): an intervention with no person within `r + person_radius +
-  margin` of the spot (kind "intervention"; its duration is how long it delayed the landing:
-  until the vehicle is descending again at or below the AGL it had), or map grids with dynamic
-  cells in the zone and no real person there that caused no intervention (kind "map_person"; its
-  duration is how long the cells stayed).
+- *False negative*: an intrusion with no response (one that began while the descent was already
+  paused is "covered", not missed).
+- *False positive* (needs truth): an obstacle intervention with no person within
+  `r + person_radius + margin` of the spot (kind "intervention"; its duration is how long it
+  delayed the landing: until the vehicle is back in its phase, or further along, at or below the
+  AGL it had), or map grids with dynamic cells in the zone and no real person near that caused no
+  intervention (kind "map_person"; its duration is how long the cells stayed). An intervention
+  with a real person just outside the zone is "pre-emptive" (justified); one for unsafe ground is
+  not judged (the recording holds no ground truth of the terrain).
 """
-
 from __future__ import annotations
 
 import math

@@ -167,13 +167,21 @@ def test_export_rerun_reads_back_with_rerun_tooling(
         assert re.search(rf"^{re.escape(entity)}: \d+", stats.stdout, re.M), entity
     # and the content: the latency scalar is the report's
     printed = subprocess.run(
-        [*_rerun_cli(), "rrd", "print", "-vv", str(rrd)],
+        [*_rerun_cli(), "rrd", "print", "-vvv", str(rrd)],
         capture_output=True,
         text=True,
         timeout=120,
     )
     assert printed.returncode == 0
-    assert "/metrics/latency_s" in printed.stdout
+    # the latency row: at the pause's time on the flight timeline, with the report's value
+    _, m = _report(tmp_path, flights["intrusion"][0], capsys)
+    it = m["intrusions"][0]
+    chunk = printed.stdout.split("- /metrics/latency_s - ", 1)[1].split("Chunk(", 1)[0]
+    row = re.search(r"PT([\d.]+)S.*?\[([\d.e-]+)\]", chunk)
+    assert row is not None, chunk[-1500:]
+    t_row, value = float(row.group(1)), float(row.group(2))
+    assert value == pytest.approx(it["latency_s"], abs=1e-3)
+    assert t_row == pytest.approx(it["t_s"] + it["latency_s"], abs=0.05)
 
 
 @pytest.mark.parametrize(
