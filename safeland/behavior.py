@@ -30,7 +30,7 @@ import itertools
 import math
 import queue
 import weakref
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -150,7 +150,7 @@ class LandingTree:
         self,
         config: SafelandConfig | None = None,
         *,
-        reject_s: float = 30.0,
+        reject_s: float = 60.0,
         resume_clear_frames: int = 2,
         touchdown_agl_m: float = 0.1,
     ) -> None:
@@ -270,7 +270,7 @@ class LandingTree:
         self.blackboard.tick = _Tick(inp=inp, zone=zone, phase=st.phase)
         self.root.tick_once()
         tk = self._tick_ctx
-        status = tuple((n.name, n.status.value) for n in self.root.iterate())
+        status = tuple((n.name, n.status.value) for n in _preorder(self.root))
         self.blackboard.tick = None
         return BehaviorOutput(
             phase=tk.phase,
@@ -727,6 +727,13 @@ class LandingTree:
             xyz[0] + lead * math.cos(heading), xyz[1] + lead * math.sin(heading), max(xyz[2], zs)
         )
         return Status.RUNNING
+
+
+def _preorder(node: py_trees.behaviour.Behaviour) -> Iterator[py_trees.behaviour.Behaviour]:
+    """Nodes in tree order (parent before children), as the tree reads top to bottom."""
+    yield node
+    for child in node.children:
+        yield from _preorder(child)
 
 
 def _release(client: py_trees.blackboard.Client) -> None:

@@ -242,8 +242,11 @@ class SimConfig:
     noise_false_person_rate: float = 0.05
     #: probability that a given person is missed in a frame
     noise_missed_person_rate: float = 0.1
-    #: confidence of the winning class (the rest spread over the other classes)
+    #: confidence of the winning class (most of the rest goes to its confusion partner)
     noise_peak: float = 0.85
+    #: softmax mass shared by all the other classes (a network is rarely unsure between
+    #: grass and person: with too much mass there, a person's cell never clears)
+    noise_floor: float = 0.01
 
     def __post_init__(self) -> None:
         for n in (
@@ -279,8 +282,11 @@ class SimConfig:
             "noise_confusion_rate",
             "noise_missed_person_rate",
             "noise_peak",
+            "noise_floor",
         ):
             _fraction("sim", n, getattr(self, n))
+        if self.noise_peak + self.noise_floor > 1.0:
+            raise ConfigError("sim.noise_floor: noise_peak + noise_floor must not exceed 1")
         if self.scene not in ("industrial", "urban", "rural"):
             raise ConfigError(f"sim.scene: must be industrial, urban or rural, got {self.scene!r}")
         if self.physics_hz < self.telemetry_hz:

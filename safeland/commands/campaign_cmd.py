@@ -98,4 +98,6 @@ def run(args: argparse.Namespace) -> int:
         f"wall: {a['wall_s']:.1f} s ({a['workers']} workers, load {a.get('load_avg_1m', '?')})\n"
         f"wrote {out}\n"
     )
+    if a["errors"]:
+        raise SafelandError(f"campaign: {a['errors']} trial(s) raised; see 'error' in {out}")
     return 0

@@ -105,16 +105,41 @@ def run_spec(spec: TrialSpec, config: dict[str, Any] | None = None) -> dict[str,
     from .trial import run_trial
 
     cfg = config_from_dict(config) if config else SafelandConfig()
-    res = run_trial(
-        cfg,
+    try:
+        res = run_trial(
+            cfg,
+            seed=spec.seed,
+            scene=spec.scene,
+            people=spec.people,
+            segmenter=spec.segmenter,
+            altitude_m=spec.altitude_m,
+            perception_hz=spec.perception_hz,
+        )
+    except Exception as err:  # one broken trial must not lose the campaign
+        return _error_result(spec, err)
+    return res.to_json()
+
+
+def _error_result(spec: TrialSpec, err: BaseException) -> dict[str, Any]:
+    """A trial that raised: recorded as outcome "error" with the message."""
+    from .trial import TrialResult
+
+    res = TrialResult(
         seed=spec.seed,
         scene=spec.scene,
         people=spec.people,
         segmenter=spec.segmenter,
-        altitude_m=spec.altitude_m,
         perception_hz=spec.perception_hz,
+        altitude_m=spec.altitude_m,
+        outcome="error",
+        success=False,
+        time_to_land_s=None,
+        sim_time_s=0.0,
+        frames=0,
     )
-    return res.to_json()
+    out = res.to_json()
+    out["error"] = f"{type(err).__name__}: {err}"
+    return out
 
 
 def _worker_init() -> None:
@@ -143,6 +168,7 @@ def aggregate(trials: Sequence[dict[str, Any]], *, wall_s: float) -> dict[str, A
     """The campaign's aggregate (the RESULTS.json `aggregate` object)."""
     n = len(trials)
     lat = [float(v) for t in trials for v in t["latencies_s"]]
+    lat_in = [float(v) for t in trials for v in t.get("latencies_entered_s", [])]
     ttl = [float(t["time_to_land_s"]) for t in trials if t["time_to_land_s"] is not None]
     outcomes: dict[str, int] = {}
     for t in trials:
@@ -158,6 +184,7 @@ def aggregate(trials: Sequence[dict[str, Any]], *, wall_s: float) -> dict[str, A
         "success_rate": round(sum(1 for t in trials if t["success"]) / n, 6) if n else 0.0,
         "successes": sum(1 for t in trials if t["success"]),
         "outcomes": outcomes,
+        "errors": sum(1 for t in trials if t["outcome"] == "error"),
         "unsafe_landings": sum(1 for t in trials if t["unsafe_landing"]),
         "false_negatives": sum(int(t["false_negatives"]) for t in trials),
         "false_negatives_unobserved": sum(int(t["false_negatives_unobserved"]) for t in trials),
@@ -176,6 +203,13 @@ def aggregate(trials: Sequence[dict[str, Any]], *, wall_s: float) -> dict[str, A
             "p95": _quantile(lat, 0.95),
             "max": round(max(lat), 4) if lat else None,
         },
+        "response_latency_entered_s": {
+            "n": len(lat_in),
+            "p50": _quantile(lat_in, 0.5),
+            "p95": _quantile(lat_in, 0.95),
+            "max": round(max(lat_in), 4) if lat_in else None,
+        },
+        "preempted_intrusions": sum(int(t.get("preempted_intrusions", 0)) for t in trials),
         "time_to_land_s": {"p50": _quantile(ttl, 0.5), "p95": _quantile(ttl, 0.95)},
         "cpu_s": round(sum(float(t.get("cpu_s", 0.0)) for t in trials), 3),
         "sim_time_s": round(sum(float(t["sim_time_s"]) for t in trials), 3),

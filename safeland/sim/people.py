@@ -36,6 +36,8 @@ class Person:
     #: intruders: waiting, scheduled, intruding, dwelling, staying, leaving, done
     mode: str = "waiting"
     target: npt.NDArray[np.float64] | None = None
+    #: intruders: where they walk in to (and later away to)
+    goal: npt.NDArray[np.float64] | None = None
     wait_until_s: float = 0.0
     start_s: float = 0.0
     stays: bool = False
@@ -130,9 +132,9 @@ class Crowd:
         time_left = max((agl_m - self.landing_altitude_m) / max(descent_m_s, 0.1), 0.0)
         a = self.rng.uniform(0, 2 * math.pi)
         r = 1.5 * math.sqrt(self.rng.random())
-        p.target = np.array([zone[0] + r * math.cos(a), zone[1] + r * math.sin(a)])
+        p.goal = np.array([zone[0] + r * math.cos(a), zone[1] + r * math.sin(a)])
         p.zone_xy = zone
-        d = float(np.linalg.norm(p.target - p.pos))
+        d = float(np.linalg.norm(p.goal - p.pos))
         arrive = t_s + self.rng.uniform(0.15, 0.85) * time_left
         need = d / max(arrive - t_s, 1e-3)
         if need > MAX_RUN_SPEED_M_S:  # cannot make it this descent: wait for the next one
@@ -164,13 +166,12 @@ class Crowd:
                 return
         if p.mode == "scheduled":
             if t_s < p.start_s:
-                self._wander(p, dt, t_s)
-                return
+                return  # waits for the moment (standing still keeps the arrival on time)
             p.mode = "intruding"
             p.log.append(f"{t_s:.2f}: walking in at {p.speed_m_s:.2f} m/s")
         if p.mode == "intruding":
-            assert p.target is not None
-            if self._walk(p, p.target, p.speed_m_s, dt):
+            assert p.goal is not None
+            if self._walk(p, p.goal, p.speed_m_s, dt):
                 p.intrusions += 1
                 p.log.append(f"{t_s:.2f}: in the zone" + (", staying" if p.stays else ""))
                 if p.stays:
@@ -182,12 +183,12 @@ class Crowd:
         if p.mode == "dwelling" and t_s >= p.wait_until_s:
             a = self.rng.uniform(0, 2 * math.pi)
             d = self.rng.uniform(12.0, 20.0)
-            p.target = p.pos + d * np.array([math.cos(a), math.sin(a)])
+            p.goal = p.pos + d * np.array([math.cos(a), math.sin(a)])
             p.mode = "leaving"
             return
         if p.mode == "leaving":
-            assert p.target is not None
-            if self._walk(p, p.target, 1.2, dt):
+            assert p.goal is not None
+            if self._walk(p, p.goal, 1.2, dt):
                 p.home = p.pos.copy()
                 p.state, p.target = "idle", None
                 p.mode = "done"

@@ -147,13 +147,15 @@ class NoisySegmenter:
             yy, xx = np.ogrid[:h, :w]
             m = (yy - cy) ** 2 + (xx - cx) ** 2 <= r * r
             labels = np.where(m, self._partner[labels], labels)
-        # soft scores: the winner gets `peak`, its partner some, the rest a little
+        # soft scores: the winner gets `peak`, the rest goes to its partner but for a floor
+        # shared by every other class
         peak = np.float32(cfg.noise_peak)
-        rest = (1.0 - peak) / 2.0
-        probs = np.full((C, h, w), np.float32(rest / (C - 2)), dtype=np.float32)
+        other = np.float32(cfg.noise_floor / (C - 2))
+        rest = np.float32(1.0 - cfg.noise_peak - cfg.noise_floor)
+        probs = np.full((C, h, w), other, dtype=np.float32)
         rr, cc = np.indices((h, w))
         probs[labels, rr, cc] = peak
-        probs[self._partner[labels], rr, cc] += np.float32(rest)
+        probs[self._partner[labels], rr, cc] += rest
         if cfg.noise_blur_px > 0:
             blurred = cv2.GaussianBlur(probs.transpose(1, 2, 0), (0, 0), cfg.noise_blur_px)
             probs = np.ascontiguousarray(blurred.transpose(2, 0, 1))
@@ -164,13 +166,13 @@ class NoisySegmenter:
             keep[0] = False
             seen = keep[comp]
             if seen.any():
-                probs[:, seen] = np.float32(rest / (C - 1))
+                probs[:, seen] = other
                 probs[Cls.PERSON, seen] = peak
         # false person blobs
         for _ in range(int(rng.poisson(cfg.noise_false_person_rate))):
             by, bx = int(rng.integers(0, h)), int(rng.integers(0, w))
             s = int(rng.integers(1, 3))
-            probs[:, by : by + s, bx : bx + s] = np.float32(rest / (C - 1))
+            probs[:, by : by + s, bx : bx + s] = other
             probs[Cls.PERSON, by : by + s, bx : bx + s] = peak
         probs /= probs.sum(axis=0, keepdims=True)
         return Segmentation(probs, frame.camera.resized(w, h))

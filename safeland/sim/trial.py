@@ -51,7 +51,7 @@ __all__ = [
 
 _NS = 1_000_000_000
 #: phases in which the tree flies to (or over) its selected spot
-_ZONE_PHASES = (Phase.APPROACH, Phase.DESCEND, Phase.PAUSED, Phase.LANDING)
+_ZONE_PHASES = (Phase.APPROACH, Phase.DESCEND, Phase.PAUSED, Phase.LANDING, Phase.LANDED)
 #: pipeline event kinds that count as safety interventions (a reroute always follows an abort)
 _INTERVENTIONS = ("pause", "abort")
 
@@ -107,12 +107,21 @@ class _Intrusion:
     intervention: str | None = None
     t_intervention_s: float | None = None
     frames_in_view: int = 0
+    #: the intervention came before this person's centre crossed r_safe (latency counts as 0)
+    preempted: bool = False
+    #: first frame in which the person was in the camera's view during the intrusion
+    t_observed_s: float | None = None
 
     @property
     def latency_s(self) -> float | None:
+        """Intervention time minus the observable entry: the later of the truth entry and the
+        first frame that had the person in view (a camera cannot react to what it never saw)."""
         if self.t_intervention_s is None:
             return None
-        return self.t_intervention_s - self.t_enter_s
+        start = self.t_enter_s
+        if self.t_observed_s is not None:
+            start = max(start, self.t_observed_s)
+        return max(self.t_intervention_s - start, 0.0)
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
@@ -137,6 +146,10 @@ class TruthMonitor:
         #: person-caused interventions before anyone's centre entered the zone
         self.preempted = 0
         self._spot: tuple[float, float] | None = None
+        #: zones left by an intervention, watched for the people who were closing in:
+        #: (spot, intervention kind, time, people within r_safe + 1.5 m then, people seen in)
+        self._left: list[tuple[tuple[float, float], str, float, set[int], set[int]]] = []
+        self.watch_s = 10.0
 
     def _inside(
         self, people_xy: np.ndarray, spot: tuple[float, float], margin: float = 0.0
@@ -158,6 +171,7 @@ class TruthMonitor:
         spot = None
         if decision.selected is not None and decision.phase in _ZONE_PHASES:
             spot = (decision.selected.x_m, decision.selected.y_m)
+        self._watch_left(t_s, people_xy, agl_m)
         if spot != self._spot:
             self._close_all(t_s)
             self._spot = spot
@@ -180,11 +194,41 @@ class TruthMonitor:
             elif not ins and i in self._open:
                 self._open.pop(i).t_exit_s = t_s
 
-    def on_frame(self, people_in_view: np.ndarray) -> None:
+    def _watch_left(self, t_s: float, people_xy: np.ndarray, agl_m: float) -> None:
+        """People who were closing in on a zone when the drone left it, entering it later."""
+        keep = []
+        for spot, kind, t_iv, closing, done in self._left:
+            if t_s - t_iv > self.watch_s:
+                continue
+            keep.append((spot, kind, t_iv, closing, done))
+            inside = self._inside(people_xy, spot)
+            for i in closing - done:
+                if i < inside.size and inside[i]:
+                    done.add(i)
+                    self.intrusions.append(
+                        _Intrusion(
+                            person=i,
+                            spot_xy=spot,
+                            t_enter_s=t_s,
+                            phase="left",
+                            agl_m=agl_m,
+                            late=False,
+                            covered=False,
+                            t_exit_s=t_s,
+                            intervention=kind,
+                            t_intervention_s=t_iv,
+                            preempted=True,
+                        )
+                    )
+        self._left = keep
+
+    def on_frame(self, t_s: float, people_in_view: np.ndarray) -> None:
         """Count the frames in which each open intrusion's person was in the camera's view."""
         for i, it in self._open.items():
             if i < people_in_view.size and people_in_view[i]:
                 it.frames_in_view += 1
+                if it.t_observed_s is None:
+                    it.t_observed_s = t_s
 
     def on_events(self, events: tuple[Event, ...], people_xy: np.ndarray) -> None:
         """Attach interventions to open intrusions; classify each intervention's cause."""
@@ -225,6 +269,12 @@ class TruthMonitor:
             for it in self._open.values():
                 if it.intervention is None and not it.late:
                     it.intervention, it.t_intervention_s = ev.kind, t
+            if ev.kind == "abort" and "x_m" in spot_d:
+                sx, sy = float(spot_d["x_m"]), float(spot_d["y_m"])
+                closing = set(np.nonzero(self._inside(people_xy, (sx, sy), margin=1.5))[0].tolist())
+                already = {it.person for it in self._open.values()}
+                if closing - already:
+                    self._left.append(((sx, sy), ev.kind, t, closing - already, set()))
 
     def finish(self, t_s: float) -> None:
         """Close every open intrusion at the end of the trial."""
@@ -235,13 +285,18 @@ class TruthMonitor:
         return [int(i) for i in np.nonzero(self._inside(people_xy, xy))[0]]
 
     @property
-    def false_negatives(self) -> list[_Intrusion]:
+    def missed(self) -> list[_Intrusion]:
         """Intrusions that got no intervention (late and covered ones excluded)."""
         return [
             it
             for it in self.intrusions
             if it.intervention is None and not it.late and not it.covered
         ]
+
+    @property
+    def false_negatives(self) -> list[_Intrusion]:
+        """Missed intrusions whose person was in the camera's view at least once."""
+        return [it for it in self.missed if it.frames_in_view > 0]
 
 
 @dataclass(slots=True)
@@ -260,7 +315,11 @@ class TrialResult:
     sim_time_s: float
     frames: int
     interventions: list[dict[str, Any]] = field(default_factory=list)
+    #: response latency of every intrusion that got an intervention (pre-empted ones count 0)
     latencies_s: list[float] = field(default_factory=list)
+    #: the same for intrusions whose person entered before the intervention
+    latencies_entered_s: list[float] = field(default_factory=list)
+    preempted_intrusions: int = 0
     intrusions: list[dict[str, Any]] = field(default_factory=list)
     false_negatives: int = 0
     false_negatives_unobserved: int = 0
@@ -306,6 +365,8 @@ class ClosedLoop:
         world: a prepared world (tests); overrides seed / scene for the terrain.
         render_bgr: render the RGB image too (off in campaigns with a truth-based segmenter).
         start_xy_m: start position over the world.
+        yaw_rad: heading (None: drawn from the seed).
+        crowd: prepared people (tests); overrides `people`.
     """
 
     def __init__(
@@ -322,6 +383,7 @@ class ClosedLoop:
         world: World | None = None,
         render_bgr: bool = True,
         start_xy_m: tuple[float, float] = (0.0, 0.0),
+        yaw_rad: float | None = None,
         crowd: Crowd | None = None,
     ) -> None:
         self.config = config or SafelandConfig()
@@ -354,7 +416,7 @@ class ClosedLoop:
         self.T_body_cam = T_body_cam_nadir(cc.mount_pitch_deg)
         self.vehicle = KinematicVehicle(
             (start_xy_m[0], start_xy_m[1], self.altitude_m),
-            yaw_rad=float(rng.uniform(-math.pi, math.pi)),
+            yaw_rad=float(rng.uniform(-math.pi, math.pi)) if yaw_rad is None else float(yaw_rad),
             max_h_speed_m_s=sc.max_h_speed_m_s,
             max_v_speed_m_s=sc.max_v_speed_m_s,
             max_accel_m_s2=sc.max_accel_m_s2,
@@ -400,6 +462,7 @@ class ClosedLoop:
         self.outcome: str | None = None
         self.result: TrialResult | None = None
         self._landed_ns: int | None = None
+        self._touchdown_people: npt.NDArray[np.float64] | None = None
         self._phase_ns: dict[str, int] = {}
         self._timing_sum: dict[str, float] = {}
         self._wall0 = time.perf_counter()
@@ -493,6 +556,7 @@ class ClosedLoop:
             self._physics()
             if self.vehicle.landed and self._landed_ns is None:
                 self._landed_ns = self.t_ns
+                self._touchdown_people = self.crowd.xy_m.copy()
             if self._physics_steps % self.telemetry_every == 0 and self.t_ns < self._next_frame_ns:
                 T, agl = self._telemetry()
                 d = self.pipeline.tick(self.t_ns, T, agl)
@@ -519,7 +583,7 @@ class ClosedLoop:
             truth_classes=truth,
             people_xy_m=people,
         )
-        self.monitor.on_frame(self._people_in_view(people, T_world_cam))
+        self.monitor.on_frame(self.t_s, self._people_in_view(people, T_world_cam))
         d = self.pipeline.step(frame)
         self._apply(d)
         self.frames += 1
@@ -549,7 +613,7 @@ class ClosedLoop:
     def _finish(self) -> None:
         mon = self.monitor
         mon.finish(self.t_s)
-        people = self.crowd.xy_m
+        people = self._touchdown_people if self._touchdown_people is not None else self.crowd.xy_m
         landing = None
         unsafe = False
         late_at_touchdown = False
@@ -607,7 +671,7 @@ class ClosedLoop:
             ],
             intrusions=[it.to_json() for it in mon.intrusions],
             false_negatives=len(fns),
-            false_negatives_unobserved=sum(1 for it in fns if it.frames_in_view == 0),
+            false_negatives_unobserved=sum(1 for it in mon.missed if it.frames_in_view == 0),
             false_positive_interventions=sum(
                 1 for iv in mon.interventions if iv["cause"] == "false_positive"
             ),
