@@ -323,6 +323,72 @@ class Sqlite3Source(Source):
             db.close()
 
 
+class Ros1ScanSource(Source):
+    """A ROS 1 bag without a usable index (cut, crashed), read record by record."""
+
+    cdr = False
+
+    def __init__(self, path: Path, why: str) -> None:
+        super().__init__()
+        from .ros1_scan import Ros1Scanner
+
+        self.name = path.name
+        self.bytes_total = path.stat().st_size
+        self._scanner = Ros1Scanner(path)
+        self._typestores: dict[int, Any] = {}
+        self._bad: dict[int, str] = {}
+        self.problems.append(f"{path.name}: index unusable ({why}); reading record by record")
+
+    def scan(self, want: Want) -> Iterator[RawMessage]:
+        self.counts = Counter()
+        sc = self._scanner
+        for cid, stamp, data in sc.scan():
+            conn = sc.connections.get(cid)
+            if conn is None:
+                continue
+            msgtype = normalize_msgtype(conn.msgtype)
+            self.types.setdefault(conn.topic, msgtype)
+            self.counts[conn.topic] += 1
+            if want(conn.topic, msgtype):
+                yield RawMessage(conn.topic, msgtype, stamp, data, cid)
+        self.truncated = sc.truncated
+        self.problems = self.problems[:1] + sc.problems
+        for conn in sc.connections.values():
+            self.types.setdefault(conn.topic, normalize_msgtype(conn.msgtype))
+
+    def _store(self, cid: int, msgtype: str) -> Any:
+        ts = self._typestores.get(cid)
+        if ts is None:
+            from rosbags.typesys import Stores, get_typestore
+
+            ts = get_typestore(Stores.EMPTY)
+            try:
+                _register_schema(ts, msgtype, "ros2msg", self._scanner.connections[cid].msgdef)
+            except Exception as err:
+                self._bad[cid] = f"definition unparsable ({err})"
+                self.problems.append(f"channel cid {cid} ({msgtype}) skipped: {self._bad[cid]}")
+            self._typestores[cid] = ts
+        return ts
+
+    def decode(self, msg: RawMessage) -> Any:
+        ts = self._store(msg.conn, msg.msgtype)
+        if msg.conn in self._bad:
+            raise DecodeError(self._bad[msg.conn])
+        try:
+            return ts.deserialize_ros1(bytes(msg.data), msg.msgtype)
+        except Exception as err:
+            raise DecodeError(f"{msg.topic}: undecodable message ({err})") from err
+
+    def as_cdr(self, msg: RawMessage) -> tuple[str, bytes] | None:
+        ts = self._store(msg.conn, msg.msgtype)
+        try:
+            cdr = ts.ros1_to_cdr(bytes(msg.data), msg.msgtype)
+            text = ts.generate_msgdef(msg.msgtype, ros_version=2)[0]
+        except Exception:
+            return None
+        return str(text), bytes(cdr)
+
+
 class Ros1Source(Source):
     """A ROS 1 bag through rosbags' AnyReader (types from the bag's embedded definitions)."""
 
@@ -432,7 +498,12 @@ def open_source(path: str | Path) -> Source:
     if head.startswith(b"\x89MCAP"):
         return McapSource([p], p.name)
     if head.startswith(b"#ROSBAG V2.0"):
-        return Ros1Source(p)
+        try:
+            return Ros1Source(p)
+        except RecordingError as err:
+            if "index" not in str(err).lower() and "header" not in str(err).lower():
+                raise
+            return Ros1ScanSource(p, str(err.__cause__ or err))
     if head.startswith(b"SQLite format 3"):
         return Sqlite3Source([p], p.name)
     raise RecordingError(

@@ -84,3 +84,36 @@ def test_same_frames_from_every_format(
         assert b.camera == a.camera and b.agl_m == pytest.approx(a.agl_m, abs=1e-5)
         np.testing.assert_array_equal(b.truth_classes, a.truth_classes)
         assert b.image is not None and b.image.shape == a.image.shape
+
+
+def test_ros1_bag_cut_in_half_recovers_a_prefix(tmp_path: Path, recorded_flight: Recorded) -> None:
+    """rosbags refuses a bag without its index; the record scanner reads what is left."""
+    from safeland.errors import SafelandWarning
+
+    bag = _convert(recorded_flight.path, tmp_path / "full.bag", "ros1")
+    data = bag.read_bytes()
+    cut = tmp_path / "cut.bag"
+    cut.write_bytes(data[: len(data) // 2])
+    with pytest.warns(SafelandWarning, match="truncated"):
+        flight = open_flight(cut)
+    with flight:
+        stamps = [f.stamp_ns for f in flight.frames(images=False)]
+    src = [f.stamp_ns for f in recorded_flight.frames]
+    assert 0 < len(stamps) < len(src)
+    assert stamps == src[: len(stamps)]
+
+
+def test_real_ros1_bag_cut_in_half(tmp_path: Path, recordings_dir: Path) -> None:
+    from safeland.io.sources import open_source
+
+    data = (recordings_dir / "ros1" / "example.bag").read_bytes()
+    cut = tmp_path / "example_cut.bag"
+    cut.write_bytes(data[: len(data) // 2])
+    full = open_source(recordings_dir / "ros1" / "example.bag")
+    everything = {(m.topic, m.log_time_ns, bytes(m.data)) for m in full.scan(lambda t, ty: True)}
+    src = open_source(cut)
+    got = [(m.topic, m.log_time_ns, bytes(m.data)) for m in src.scan(lambda t, ty: True)]
+    assert src.truncated and 0 < len(got) < len(everything)
+    assert set(got) <= everything
+    pose = next(m for m in src.scan(lambda t, ty: t == "/turtle1/pose"))
+    assert src.decode(pose).x > 0  # type: ignore[attr-defined]

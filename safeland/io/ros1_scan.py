@@ -1,0 +1,167 @@
+"""A forgiving ROS 1 bag (v2.0) record scanner, for bags whose index is gone (cut, crashed).
+
+rosbags reads a bag through its index at the end of the file, so a bag cut anywhere is refused.
+This scanner walks the records from the start instead (format: `#ROSBAG V2.0\\n`, then records of
+`header_len u32 | header (len u32 + "name=value" fields) | data_len u32 | data`; op 0x05 chunks
+hold connection (0x07) and message (0x02) records, uncompressed, bz2 or lz4) and yields every
+message before the damage. Connections carry their message definitions, so messages decode with
+the bag's own types.
+"""
+
+from __future__ import annotations
+
+import bz2
+import struct
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+__all__ = ["MAGIC", "Ros1Connection", "Ros1Scanner"]
+
+MAGIC = b"#ROSBAG V2.0\n"
+_OP_MSG, _OP_BAG, _OP_CHUNK, _OP_CONN = 0x02, 0x03, 0x05, 0x07
+_U32 = struct.Struct("<I")
+
+
+@dataclass(frozen=True, slots=True)
+class Ros1Connection:
+    """A connection record: topic, type and its full message definition."""
+
+    id: int
+    topic: str
+    msgtype: str
+    msgdef: str
+
+
+class _DamagedError(Exception):
+    """A record runs past the end of its buffer or is malformed."""
+
+
+def _fields(buf: bytes | memoryview) -> dict[str, bytes]:
+    out: dict[str, bytes] = {}
+    pos, n = 0, len(buf)
+    while pos + 4 <= n:
+        (flen,) = _U32.unpack_from(buf, pos)
+        pos += 4
+        if pos + flen > n:
+            raise _DamagedError
+        field = bytes(buf[pos : pos + flen])
+        pos += flen
+        name, sep, value = field.partition(b"=")
+        if not sep:
+            raise _DamagedError
+        out[name.decode("ascii", "replace")] = value
+    return out
+
+
+def _records(
+    buf: bytes | memoryview, pos: int, *, partial: bool = False
+) -> Iterator[tuple[dict[str, bytes], memoryview, int]]:
+    """(header fields, data, record start) until the buffer ends or a record is damaged.
+
+    With `partial`, a last record whose data is cut is yielded with the data it has, then
+    `_DamagedError` is raised (so an uncompressed chunk cut in half still gives its messages).
+    """
+    view = memoryview(buf)
+    n = len(view)
+    while pos + 4 <= n:
+        start = pos
+        (hlen,) = _U32.unpack_from(view, pos)
+        pos += 4
+        if pos + hlen + 4 > n:
+            raise _DamagedError
+        header = _fields(view[pos : pos + hlen])
+        pos += hlen
+        (dlen,) = _U32.unpack_from(view, pos)
+        pos += 4
+        if pos + dlen > n:
+            if partial:
+                yield header, view[pos:n], start
+            raise _DamagedError
+        yield header, view[pos : pos + dlen], start
+        pos += dlen
+    if pos != n:
+        raise _DamagedError
+
+
+class Ros1Scanner:
+    """Sequential scan of a ROS 1 bag; `scan()` yields `(conn id, stamp_ns, raw data)`.
+
+    `connections` fills in as met; `truncated` / `problems` say where the scan stopped.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.connections: dict[int, Ros1Connection] = {}
+        self.truncated = False
+        self.problems: list[str] = []
+        self.messages = 0
+
+    def scan(self) -> Iterator[tuple[int, int, memoryview]]:
+        data = self.path.read_bytes()
+        if not data.startswith(MAGIC):
+            raise ValueError("not a ROS 1 bag v2.0")
+        self.truncated = False
+        self.problems = []
+        self.messages = 0
+        at = len(MAGIC)
+        try:
+            for header, body, at in _records(data, len(MAGIC), partial=True):
+                op = header.get("op", b"\x00")[:1]
+                if op == bytes([_OP_CHUNK]):
+                    yield from self._chunk(header, body, at)
+                else:
+                    yield from self._record(op, header, body)
+        except _DamagedError:
+            self.truncated = True
+            self.problems.append(
+                f"{self.path.name}: bag damaged or cut after byte {at}; "
+                f"{self.messages} messages read before it"
+            )
+
+    def _record(
+        self, op: bytes, header: dict[str, bytes], body: memoryview
+    ) -> Iterator[tuple[int, int, memoryview]]:
+        if op == bytes([_OP_CONN]):
+            cid = _U32.unpack(header["conn"])[0]
+            topic = header.get("topic", b"").decode("utf-8", "replace")
+            conn = _fields(body)
+            self.connections.setdefault(
+                cid,
+                Ros1Connection(
+                    cid,
+                    topic or conn.get("topic", b"").decode("utf-8", "replace"),
+                    conn.get("type", b"").decode("utf-8", "replace"),
+                    conn.get("message_definition", b"").decode("utf-8", "replace"),
+                ),
+            )
+        elif op == bytes([_OP_MSG]):
+            cid = _U32.unpack(header["conn"])[0]
+            sec, nsec = struct.unpack("<II", header["time"])
+            self.messages += 1
+            yield cid, sec * 1_000_000_000 + nsec, body
+
+    def _chunk(
+        self, header: dict[str, bytes], body: memoryview, at: int
+    ) -> Iterator[tuple[int, int, memoryview]]:
+        comp = header.get("compression", b"none").decode("ascii", "replace")
+        try:
+            if comp == "none":
+                raw: bytes | memoryview = body
+            elif comp == "bz2":
+                raw = bz2.decompress(bytes(body))
+            elif comp == "lz4":
+                import lz4.frame
+
+                raw = lz4.frame.decompress(bytes(body))
+            else:
+                self.problems.append(f"{self.path.name}: chunk at byte {at}: compression {comp!r}")
+                return
+        except (OSError, ValueError, RuntimeError) as err:
+            self.problems.append(f"{self.path.name}: chunk at byte {at} skipped ({err})")
+            return
+        try:
+            for h, b, _ in _records(raw, 0):
+                yield from self._record(h.get("op", b"\x00")[:1], h, b)
+        except _DamagedError:
+            self.problems.append(f"{self.path.name}: chunk at byte {at} ends inside a record")
