@@ -233,12 +233,15 @@ class Recorder:
             elif abs(t - self._chunk_first_ns) >= self._max_chunk_ns:
                 self._writer.flush()
                 self._chunk_first_ns = t
+            pos = self._file.tell()
             self._writer.add_message(
                 cid,
                 log_time=t,
                 data=bytes(cdr),
                 publish_time=int(publish_time_ns if publish_time_ns is not None else t),
             )
+            if self._file.tell() != pos:  # the writer closed a full chunk: a new one starts
+                self._chunk_first_ns = None
             self.messages_written += 1
 
     def _write(self, role: str, msg: object, stamp_ns: int) -> None:
