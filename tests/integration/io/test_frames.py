@@ -191,3 +191,61 @@ def test_no_range_topic_uses_pose_height(tmp_path: Path, recorded_flight) -> Non
     assert len(frames) == len(recorded_flight.frames)
     for a, b in zip(recorded_flight.frames, frames):
         assert b.agl_m == pytest.approx(a.T_world_body[2, 3])
+
+
+def test_raw_image_camera_and_odometry_pose(tmp_path: Path, synthetic_frames: list[Frame]) -> None:
+    """Roles by type: a raw rgb8 `sensor_msgs/Image` camera and a `nav_msgs/Odometry` pose."""
+    from safeland.geometry import quat_from_rot
+    from safeland.io.types import writer_typestore
+
+    ts = writer_typestore()
+    T = ts.types
+    path = tmp_path / "odom.mcap"
+    src = synthetic_frames[:5]
+    with Recorder(path) as rec:
+        for f in src:
+            s = f.stamp_ns
+            hdr = rec._header(s, "camera")
+            rgb = np.ascontiguousarray(f.image[..., ::-1])
+            img = T["sensor_msgs/msg/Image"](
+                header=hdr,
+                height=rgb.shape[0],
+                width=rgb.shape[1],
+                encoding="rgb8",
+                is_bigendian=0,
+                step=rgb.shape[1] * 3,
+                data=rgb.reshape(-1),
+            )
+            rec.write_raw(
+                "/cam/image_raw",
+                "sensor_msgs/msg/Image",
+                ts.serialize_cdr(img, "sensor_msgs/msg/Image"),
+                s,
+            )
+            w, x, y, z = quat_from_rot(f.T_world_body[:3, :3])
+            p = f.T_world_body[:3, 3]
+            pose = T["geometry_msgs/msg/PoseWithCovariance"](
+                pose=rec._pose(p[0], p[1], p[2], (w, x, y, z)), covariance=np.zeros(36)
+            )
+            twist = T["geometry_msgs/msg/TwistWithCovariance"](
+                twist=T["geometry_msgs/msg/Twist"](
+                    linear=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
+                    angular=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
+                ),
+                covariance=np.zeros(36),
+            )
+            odom = T["nav_msgs/msg/Odometry"](
+                header=rec._header(s, "world"), child_frame_id="base_link", pose=pose, twist=twist
+            )
+            rec.write_raw(
+                "/odom", "nav_msgs/msg/Odometry", ts.serialize_cdr(odom, "nav_msgs/msg/Odometry"), s
+            )
+            rec.write_agl(s, f.agl_m)
+    with open_flight(path) as flight:
+        assert flight.roles["camera"] == "/cam/image_raw"
+        assert flight.roles["pose"] == "/odom"
+        frames = list(flight.frames())
+    assert len(frames) == len(src)
+    for a, b in zip(src, frames):
+        np.testing.assert_allclose(b.T_world_body, a.T_world_body, atol=1e-9)
+        np.testing.assert_array_equal(b.image, a.image)  # raw: exact, back to BGR
