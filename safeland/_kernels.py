@@ -48,7 +48,7 @@ def prepare_likelihood(probs, person_rule, out):
                 out[v, u, PERSON] = 1.0
 
 
-@njit(cache=True, nogil=True, fastmath={"reassoc", "contract", "arcp", "nsz"})
+@njit(cache=True, nogil=True, fastmath=True)
 def fuse_footprint(
     values,  # (N, N, C) float32, ring coordinates
     best,  # (N, N) float32
@@ -196,3 +196,37 @@ def classify_unroll(
             else:
                 out_cls[r, c] = UNKNOWN
             out_obs[r, c] = observed[rr, cc]
+
+
+@njit(cache=True, nogil=True)
+def block_fractions(ids, factor, dynamic_priority, out):
+    """Class ids (H, W) -> class fractions over factor x factor blocks, written to out (C, h, w).
+
+    Ids >= C (unlabelled) count for nothing. `dynamic_priority` lists dynamic classes, most
+    important first; a block holding any pixel of one of them becomes that class with
+    probability 1 (empty list: plain fractions).
+    """
+    C = out.shape[0]
+    h = out.shape[1]
+    w = out.shape[2]
+    cnt = np.zeros(256, dtype=np.int32)
+    inv = np.float32(1.0 / (factor * factor))
+    for r in range(h):
+        for c in range(w):
+            for k in range(C):
+                cnt[k] = 0
+            for y in range(r * factor, (r + 1) * factor):
+                for x in range(c * factor, (c + 1) * factor):
+                    cnt[ids[y, x]] += 1
+            winner = -1
+            for i in range(dynamic_priority.shape[0]):
+                if cnt[dynamic_priority[i]] > 0:
+                    winner = dynamic_priority[i]
+                    break
+            if winner >= 0:
+                for k in range(C):
+                    out[k, r, c] = 0.0
+                out[winner, r, c] = 1.0
+            else:
+                for k in range(C):
+                    out[k, r, c] = cnt[k] * inv

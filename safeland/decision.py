@@ -11,6 +11,7 @@ import numpy as np
 import numpy.typing as npt
 
 from .mapping import MapSnapshot
+from .segmentation.base import Segmentation
 from .spots import HistoryEntry, LandingSpot
 
 __all__ = ["Command", "CommandKind", "Decision", "Event", "Phase"]
@@ -118,8 +119,18 @@ class Decision:
     timings_ms: dict[str, float] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
     perceived: bool = False
-    #: raw segmentation classes of this frame at the segmenter's resolution (h, w), for the UI
-    seg_classes: npt.NDArray[np.uint8] | None = None
+    #: this frame's segmenter output (softmax at the segmenter's resolution), when perceived
+    segmentation: Segmentation | None = None
+    _cache: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def seg_classes(self) -> npt.NDArray[np.uint8] | None:
+        """Raw segmentation classes (h, w) of this frame (argmax, computed on first use)."""
+        if self.segmentation is None:
+            return None
+        if "seg_classes" not in self._cache:
+            self._cache["seg_classes"] = self.segmentation.probs.argmax(axis=0).astype(np.uint8)
+        return self._cache["seg_classes"]  # type: ignore[no-any-return]
 
     def state_json(self) -> dict[str, Any]:
         """The `/safeland/state` payload: phase, tree status, selected spot, timings."""

@@ -228,7 +228,7 @@ class LandingPipeline:
         perceived = False
         candidates: tuple[LandingSpot, ...] = ()
         best: LandingSpot | None = None
-        seg_classes = None
+        segmentation: Segmentation | None = None
         try:
             validate_pose(frame.T_world_body, frame.agl_m)
             pose_ok = True
@@ -261,7 +261,7 @@ class LandingPipeline:
                 uav_xy_m=(x, y),
             )
             timings["spots"] = (perf_counter() - t3) * 1e3
-            seg_classes = seg.probs.argmax(axis=0).astype(np.uint8)
+            segmentation = seg
             perceived = True
             self._last_pose = np.asarray(frame.T_world_body, dtype=np.float64)
             self._last_agl = float(frame.agl_m)
@@ -275,7 +275,7 @@ class LandingPipeline:
             warnings=tuple(warnings),
             timings=timings,
             t_start=t_start,
-            seg_classes=seg_classes,
+            segmentation=segmentation,
         )
 
     def tick(
@@ -307,7 +307,7 @@ class LandingPipeline:
             warnings=tuple(warnings),
             timings={},
             t_start=t_start,
-            seg_classes=None,
+            segmentation=None,
         )
 
     def _decide(
@@ -320,7 +320,7 @@ class LandingPipeline:
         warnings: tuple[str, ...],
         timings: dict[str, float],
         t_start: float,
-        seg_classes: npt.NDArray[np.uint8] | None,
+        segmentation: Segmentation | None,
     ) -> Decision:
         t0 = perf_counter()
         out = self.behavior.tick(
@@ -353,5 +353,5 @@ class LandingPipeline:
             timings_ms=timings,
             warnings=warnings,
             perceived=perceived,
-            seg_classes=seg_classes,
+            segmentation=segmentation,
         )

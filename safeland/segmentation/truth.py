@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
+from .. import _kernels
 from ..classes import DYNAMIC_CLASSES, NUM_CLASSES
 from ..errors import SegmentationError
 from .base import Segmentation
@@ -15,6 +16,10 @@ if TYPE_CHECKING:
     from ..pipeline import Frame
 
 __all__ = ["TruthSegmenter", "one_hot_downsample"]
+
+#: dynamic classes, most important first (person wins a block it shares with a vehicle)
+_DYNAMIC_PRIORITY = np.asarray(DYNAMIC_CLASSES, dtype=np.int64)
+_NONE = np.zeros(0, dtype=np.int64)
 
 
 def one_hot_downsample(
@@ -33,20 +38,9 @@ def one_hot_downsample(
     h, w = H // factor, W // factor
     if h == 0 or w == 0:
         raise SegmentationError(f"truth: image {W}x{H} too small for 1/{factor}")
-    ids = ids[: h * factor, : w * factor].astype(np.int64)
-    block = (np.arange(h * factor) // factor)[:, None] * w + (np.arange(w * factor) // factor)[
-        None, :
-    ]
-    valid = ids < NUM_CLASSES
-    key = (np.where(valid, ids, 0) * (h * w) + block)[valid]
-    counts = np.bincount(key.ravel(), minlength=NUM_CLASSES * h * w).astype(np.float32)
-    probs = counts.reshape(NUM_CLASSES, h, w) / np.float32(factor * factor)
-    if conservative_dynamic:
-        for c in reversed(DYNAMIC_CLASSES):  # person (first in the set) wins, applied last
-            hit = probs[c] > 0
-            if hit.any():
-                probs[:, hit] = 0.0
-                probs[c, hit] = 1.0
+    probs = np.empty((NUM_CLASSES, h, w), dtype=np.float32)
+    priority = _DYNAMIC_PRIORITY if conservative_dynamic else _NONE
+    _kernels.block_fractions(np.ascontiguousarray(ids, dtype=np.uint8), factor, priority, probs)
     return probs
 
 

@@ -8,6 +8,8 @@ import sys
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from safeland.camera import PinholeCamera
 from safeland.classes import NUM_CLASSES, Cls
@@ -113,3 +115,24 @@ def test_bench_mapping_json(tmp_path):
     assert {"register", "footprint", "fuse", "classify", "spots"} <= set(m["stages_ms"])
     assert m["bound_ms"] > 0 and m["ratio_to_bound"] > 0
     assert "step" in r.stdout
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), factor=st.sampled_from([1, 2, 4]))
+def test_truth_block_fractions_match_a_numpy_reference(seed, factor):
+    rng = np.random.default_rng(seed)
+    ids = rng.choice([Cls.GRASS, Cls.ROAD, Cls.PERSON, Cls.VEHICLE, 255], size=(16, 24)).astype(
+        np.uint8
+    )
+    got = one_hot_downsample(ids, factor)
+    h, w = 16 // factor, 24 // factor
+    blocks = ids.reshape(h, factor, w, factor).transpose(0, 2, 1, 3).reshape(h, w, -1)
+    ref = np.stack([(blocks == k).sum(-1) for k in range(NUM_CLASSES)]).astype(np.float32)
+    ref /= factor * factor
+    for c in (Cls.VEHICLE, Cls.PERSON):  # person applied last: it wins a shared block
+        hit = (blocks == c).any(-1)
+        ref[:, hit] = 0.0
+        ref[c, hit] = 1.0
+    np.testing.assert_allclose(got, ref, atol=1e-7)
+    plain = one_hot_downsample(ids, factor, conservative_dynamic=False)
+    assert plain.sum(axis=0).max() <= 1.0 + 1e-6
