@@ -73,7 +73,7 @@ class _ClientControls:
 
     def _build_locked(self) -> None:
         gui = self.client.gui
-        with self.station.operator_folder:
+        with self.station.gui_lock, self.station.operator_folder:
             if not self.station.gate.enabled:
                 self.handles.append(gui.add_markdown("Operator control is off (no PIN)."))
                 return
@@ -98,7 +98,7 @@ class _ClientControls:
     def _build_unlocked(self) -> None:
         self._clear()
         gui = self.client.gui
-        with self.station.operator_folder:
+        with self.station.gui_lock, self.station.operator_folder:
             self.status = gui.add_markdown(f"Unlocked (client {self.client_id}).")
             abort = gui.add_button("Abort", color="red", icon=viser.Icon.ARROW_BIG_UP_LINES)
             pause = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE)
@@ -171,6 +171,8 @@ class GroundStation:
         self.panels = Panels(self.server, title=title, top=top)
         self._clients: dict[int, _ClientControls] = {}
         self._lock = threading.Lock()
+        #: serialises per-client GUI building: a shared folder is one `with` context at a time
+        self.gui_lock = threading.RLock()
         self._stop = threading.Event()
         self._draw_thread: threading.Thread | None = None
         self.min_draw_period_s = 1.0 / max_draw_hz

@@ -6,9 +6,10 @@ bandwidth per client, and the pipeline rate with and without browsers connected.
 How: a demo runs in this process. Each snapshot carries `wall_ns` (time.time_ns() when the
 pipeline finished the frame); the page shows it in `#sl-stamp`, drawn in the same atomic viser
 update as the map image. In each headless chromium page a MutationObserver notes Date.now() when
-the stamp changes (same machine clock), so latency = arrival - wall_ns; Playwright counts the
-bytes of every websocket frame the page receives. The pipeline rate is the session's frames per
-second of wall-clock time, first with no browser, then with N browsers connected.
+the stamp changes (same machine clock), so latency = arrival - wall_ns. Bandwidth: the bytes
+the server sent on each page's websocket (Linux `ss -ti`, bytes acknowledged). The pipeline rate
+is the session's frames per second of wall-clock time: with no browser, with N stalled websocket
+clients that never read, and with N browsers connected.
 """
 
 from __future__ import annotations
@@ -47,10 +48,37 @@ _OBSERVER_JS = """() => {
     seen.add(seq);
     window.__sl.push([Date.now(), Number(seq), Number(e.dataset.wallNs)]);
   };
-  new MutationObserver(note).observe(document.body,
-    {subtree: true, childList: true, characterData: true, attributes: true});
+  new MutationObserver(note).observe(document.body, {subtree: true, childList: true});
   note();
 }"""
+
+
+def _tcp_bytes_sent(port: int) -> dict[str, int]:
+    """Bytes the server acknowledged-sent per peer on `port` (Linux `ss -ti`), {} without ss."""
+    import re
+    import subprocess
+
+    try:
+        out = subprocess.run(
+            ["ss", "-tinH", "state", "established", f"( sport = :{port} )"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=False,
+        ).stdout
+    except (OSError, subprocess.TimeoutExpired):
+        return {}
+    res: dict[str, int] = {}
+    peer = None
+    for line in out.splitlines():
+        if not line.startswith((" ", "\t")):
+            parts = line.split()
+            peer = parts[3] if len(parts) >= 4 else None
+            continue
+        m = re.search(r"bytes_acked:(\d+)", line)
+        if peer and m:
+            res[peer] = int(m.group(1))
+    return res
 
 
 def _rate(times: list[float], t0: float, t1: float) -> float:
@@ -145,37 +173,29 @@ def measure(
             th.join(timeout=5.0)
         with sync_playwright() as p:
             b = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
-            pages, counters = [], []
+            pages: list[Any] = []
             for _ in range(browsers):
                 ctx = b.new_context(viewport={"width": viewport[0], "height": viewport[1]})
                 page = ctx.new_page()
-                counter = {"bytes": 0, "frames": 0}
-
-                def on_ws(ws: Any, c: dict[str, int] = counter) -> None:
-                    def rx(payload: Any) -> None:
-                        c["bytes"] += len(payload)
-                        c["frames"] += 1
-
-                    ws.on("framereceived", rx)
-
-                page.on("websocket", on_ws)
                 page.goto(app.station.url, wait_until="domcontentloaded")
                 page.wait_for_selector("#sl-stamp", timeout=60_000)
                 page.evaluate(_OBSERVER_JS)
                 pages.append(page)
-                counters.append(counter)
             time.sleep(2.0)
-            for c in counters:
-                c["bytes"], c["frames"] = 0, 0
             for page in pages:
                 page.evaluate("() => { window.__sl = []; }")
+            tcp0 = _tcp_bytes_sent(app.station.port)
             w0 = time.time()
             t2 = time.monotonic()
             time.sleep(seconds)
             t3 = time.monotonic()
             w1 = time.time()
+            tcp1 = _tcp_bytes_sent(app.station.port)
+            sent = sorted((tcp1[k] - tcp0.get(k, 0) for k in tcp1), reverse=True)[
+                : len(pages)
+            ]  # the websockets (the HTTP connections carry almost nothing)
             clients = []
-            for page, c in zip(pages, counters):
+            for page in pages:
                 rows = page.evaluate("() => window.__sl")
                 lat = [arr - wall / 1e6 for arr, _seq, wall in rows]
                 clients.append(
@@ -185,10 +205,12 @@ def measure(
                         "latency_ms_p50": float(np.percentile(lat, 50)) if lat else None,
                         "latency_ms_p95": float(np.percentile(lat, 95)) if lat else None,
                         "latency_ms_max": float(max(lat)) if lat else None,
-                        "mbit_s": c["bytes"] * 8 / 1e6 / (w1 - w0),
-                        "ws_frames": c["frames"],
+                        "mbit_s": None,
                     }
                 )
+            for i, nbytes in enumerate(sent):
+                if i < len(clients):
+                    clients[i]["mbit_s"] = nbytes * 8 / 1e6 / (w1 - w0)
             b.close()
         steps = list(app.session.step_times)
         with_hz = _rate(steps, t2, t3)

@@ -365,6 +365,13 @@ class Session:
                 self._record_operator(req.client_id, cmd, accepted=False)
                 return
             if self._loop is None or self._loop.done:
+                line = self._log_line(
+                    "ignored",
+                    f"{name} from client {req.client_id}: the flight is over",
+                    client=req.client_id,
+                    command=name,
+                )
+                self.operator_log.append(line)
                 return
             stamp_ns = int(round(self._t_s * 1e9))
             with contextlib.suppress(TypeError, ValueError):

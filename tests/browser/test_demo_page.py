@@ -75,11 +75,26 @@ def pin_box(page: Any) -> Any:
     )
 
 
-def unlock(page: Any, pin: str = PIN) -> None:
-    """Type the PIN and press Unlock; wait for the operator buttons."""
+def type_pin(page: Any, demo: DemoApp, pin: str) -> None:
+    """Type into the PIN box and wait until the server holds the typed value (the box syncs
+    its value asynchronously; Unlock reads the server's copy)."""
     pin_box(page).fill(pin)
+    pin_box(page).press("Tab")
+    wait_until(
+        lambda: any(
+            c.handles and getattr(c.handles[0], "value", None) == pin
+            for c in list(demo.station._clients.values())
+        ),
+        15,
+        "the typed PIN to reach the server",
+    )
+
+
+def unlock(page: Any, demo: DemoApp, pin: str = PIN) -> None:
+    """Type the PIN and press Unlock; wait for the operator buttons."""
+    type_pin(page, demo, pin)
     button(page, "Unlock").click()
-    button(page, "Abort").wait_for(timeout=15_000)
+    button(page, "Abort").wait_for(timeout=30_000)
 
 
 def test_demo_page_draws_and_phase_changes(demo: DemoApp, new_page: Any) -> None:
@@ -108,7 +123,7 @@ def test_unlock_abort_recorded(demo: DemoApp, new_page: Any) -> None:
     page = new_page()
     open_page(page, demo.station.url)
     assert button(page, "Abort").count() == 0
-    pin_box(page).fill("0000")
+    type_pin(page, demo, "0000")
     button(page, "Unlock").click()
     wait_until(
         lambda: any(line.kind == "unlock_failed" for line in demo.session.operator_log),
@@ -116,7 +131,7 @@ def test_unlock_abort_recorded(demo: DemoApp, new_page: Any) -> None:
         "the wrong PIN to be logged",
     )
     assert button(page, "Abort").count() == 0
-    unlock(page)
+    unlock(page, demo)
     wait_until(lambda: phase(page) not in ABORT_PHASES, 20, "a flying phase")
     button(page, "Abort").click()
     wait_until(lambda: phase(page) in ABORT_PHASES, 10, "the abort phase on the page")
@@ -136,7 +151,7 @@ def test_unlock_abort_recorded(demo: DemoApp, new_page: Any) -> None:
 def test_click_map_selects_spot(demo: DemoApp, new_page: Any) -> None:
     page = new_page()
     open_page(page, demo.station.url)
-    unlock(page)
+    unlock(page, demo)
     button(page, "Pick spot on map").click()
     button(page, "Click the map…").wait_for(timeout=10_000)
     box = page.locator("canvas").first.bounding_box()
@@ -169,7 +184,7 @@ def test_locked_client_sees_no_controls_and_forgery_is_refused(
 ) -> None:
     operator = new_page()
     open_page(operator, demo.station.url)
-    unlock(operator)
+    unlock(operator, demo)
     viewer = new_page()
     open_page(viewer, demo.station.url)
     assert pin_box(viewer).count() == 1
