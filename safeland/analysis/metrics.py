@@ -30,6 +30,7 @@ Definitions (times are recording stamps; `r` = r_safe):
   with a real person just outside the zone is "pre-emptive" (justified); one for unsafe ground is
   not judged (the recording holds no ground truth of the terrain).
 """
+
 from __future__ import annotations
 
 import math
@@ -367,14 +368,18 @@ def _dynamic_reason(reason: str) -> bool:
     return "unsafe ground" not in reason.lower()
 
 
-def _event_spot(s: FlightStreams, e: EventSample) -> tuple[float, float] | None:
-    """The spot an event is about: its own `spot` data, else the state's selected spot."""
+def _event_spot(
+    s: FlightStreams, e: EventSample, *, fallback: bool = True
+) -> tuple[float, float] | None:
+    """The spot an event is about: its own `spot` data, else (`fallback`) the selected spot."""
     d = e.data.get("spot")
     if isinstance(d, dict):
         try:
             return (float(d["x_m"]), float(d["y_m"]))
         except (KeyError, TypeError, ValueError):
             pass
+    if not fallback:
+        return None
     st = s.state_before(e.stamp_ns) or s.state_at(e.stamp_ns)
     return st.selected_xy_m if st else None
 
@@ -437,11 +442,10 @@ def _stage_stats(s: FlightStreams) -> dict[str, dict[str, float]]:
 
 
 def _recovery_ns(s: FlightStreams, ev: EventSample) -> int | None:
-    """First stamp after an intervention at which the flight is back where it was: in the phase it
-    was in (approach or descent), or further along, at or below the AGL it had."""
-    st0 = s.state_before(ev.stamp_ns) or s.state_at(ev.stamp_ns)
-    phase0 = st0.phase if st0 is not None and st0.phase in ("APPROACH", "DESCEND") else "DESCEND"
-    ok_phases = {phase0, *DESCENDING_PHASES}
+    """First stamp after an intervention at which the flight is back where it was: descending (or
+    landing) at or below the AGL it had. An abort during the approach thus costs the flight to
+    another spot and the start of its descent; a pause, the time held."""
+    ok_phases = set(DESCENDING_PHASES)
     agl0 = s.agl_at(ev.stamp_ns)
     for st in s.states:
         if st.stamp_ns <= ev.stamp_ns or st.phase not in ok_phases:
@@ -546,9 +550,13 @@ def flight_metrics(
         resp = None
         window_end = ep.end_ns + post_ns + (int(1e9) if source != "truth" else 0)
         for i, e in enumerate(interventions):
-            if i not in used and ep.start_ns - pre_ns <= e.stamp_ns <= window_end:
-                resp = (i, e)
-                break
+            if i in used or not (ep.start_ns - pre_ns <= e.stamp_ns <= window_end):
+                continue
+            about = _event_spot(s, e, fallback=False)
+            if about is not None and not _same(about, ep.spot):
+                continue  # an intervention about another spot (e.g. the one left just before)
+            resp = (i, e)
+            break
         t_s = s.t_s(ep.start_ns)
         if resp is None:
             covered = ep.phase == "PAUSED"  # entered while the descent was already paused
@@ -580,17 +588,25 @@ def flight_metrics(
         used.add(i)
         causes[i] = "intrusion"
         compute_ms = _compute_ms(s, e.stamp_ns)
-        if source == "truth":
-            det, by = _first_detection(
-                s, ep.spot, ep.first_frame_ns, max(e.stamp_ns, ep.first_frame_ns), r_safe_m
-            )
-            if det is None:
-                det, by = max(e.stamp_ns, ep.start_ns), "response"
-            detection = (det - ep.start_ns) / 1e9
+        detection: float | None
+        if e.stamp_ns < ep.start_ns:
+            # the tree intervened on the person's cells before their centre crossed r: pre-empted,
+            # counted as 0 (as the simulator's truth monitor does)
+            det, by, detection = ep.start_ns, "pre-empted", 0.0
+            processing = latency = 0.0
         else:
-            det, by, detection = ep.start_ns, source, None
-        processing = (e.stamp_ns - det) / 1e9 + compute_ms / 1e3
-        latency = (e.stamp_ns - ep.start_ns) / 1e9 + compute_ms / 1e3
+            if source == "truth":
+                det_ns, by = _first_detection(
+                    s, ep.spot, ep.first_frame_ns, max(e.stamp_ns, ep.first_frame_ns), r_safe_m
+                )
+                if det_ns is None:
+                    det_ns, by = max(e.stamp_ns, ep.start_ns), "response"
+                det = det_ns
+                detection = (det - ep.start_ns) / 1e9
+            else:
+                det, by, detection = ep.start_ns, source, None
+            processing = (e.stamp_ns - det) / 1e9 + compute_ms / 1e3
+            latency = (e.stamp_ns - ep.start_ns) / 1e9 + compute_ms / 1e3
         intrusions.append(
             Intrusion(
                 ep.start_ns,

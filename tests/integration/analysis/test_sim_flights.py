@@ -130,3 +130,26 @@ def test_operator_pause_is_an_operator_action_not_an_intervention(tmp_path: Path
     assert any(e.kind == "pause" and e.data.get("source") == "operator" for e in m.operator_actions)
     html = flight_report_html(s, m)
     assert "op1" in html and "operator pause" in html and "OPERATOR_HOLD" in html
+
+
+def test_noisy_segmenter_false_positives_agree_with_the_truth_monitor(tmp_path: Path) -> None:
+    cfg = config_from_dict(
+        {"camera": {"width_px": 320, "height_px": 240}, "sim": {"noise_false_person_rate": 0.3}}
+    )
+    path = tmp_path / "noisy.mcap"
+    with Recorder(path) as rec:
+        loop = ClosedLoop(
+            cfg, seed=3, people=3, segmenter="noisy", altitude_m=20.0, perception_hz=5.0, sink=rec
+        )
+        try:
+            res = loop.run()
+        finally:
+            loop.close()
+    assert res.false_positive_interventions >= 1  # the noise made the tree abort for nothing
+    m = flight_metrics(load_flight_streams(path, progress=False), r_safe_m=3.0)
+    ours = sorted(round(f.t_s, 2) for f in m.false_positives if f.kind == "intervention")
+    theirs = sorted(
+        round(iv["t_s"], 2) for iv in res.interventions if iv["cause"] == "false_positive"
+    )
+    assert ours == theirs
+    assert all(f.duration_s > 0 for f in m.false_positives)

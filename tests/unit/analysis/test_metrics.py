@@ -262,3 +262,31 @@ def test_person_after_the_commit_is_a_late_intrusion() -> None:
     assert len(m.late_intrusions) == 1
     t, dur, closest = m.late_intrusions[0]
     assert t == pytest.approx(6.0) and dur == pytest.approx(2.0, abs=0.11) and closest == 1.0
+
+
+def test_intervention_about_another_spot_is_not_the_response() -> None:
+    # an abort for a spot elsewhere, just before a person walks into the spot now selected
+    other = EventSample(
+        T0 + int(2.8 * S),
+        "abort",
+        "person in the landing zone (2 cells)",
+        {"spot": {"x_m": SPOT[0] + 20.0, "y_m": SPOT[1]}, "source": "pipeline"},
+    )
+    mine = EventSample(
+        T0 + int(3.4 * S),
+        "pause",
+        "person in the landing zone (3 cells)",
+        {"spot": {"x_m": SPOT[0], "y_m": SPOT[1]}},
+    )
+    m = flight_metrics(_streams(people=_walk(3.0, 6.0), events=[other, mine]), r_safe_m=3.0)
+    assert [i.response for i in m.intrusions] == ["pause"]
+    assert m.intrusions[0].response_ns == mine.stamp_ns
+    assert [f.t_s for f in m.false_positives] == [pytest.approx(2.8)]
+
+
+def test_intervention_just_before_the_entry_is_pre_empted_latency_zero() -> None:
+    ev = EventSample(T0 + int(2.8 * S), "pause", "person in the landing zone (1 cells)", {})
+    m = flight_metrics(_streams(people=_walk(3.0, 6.0), events=[ev]), r_safe_m=3.0)
+    it = m.intrusions[0]
+    assert it.response == "pause" and it.detected_by == "pre-empted"
+    assert it.latency_s == 0.0 and it.detection_delay_s == 0.0 and it.processing_delay_s == 0.0
