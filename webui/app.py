@@ -36,7 +36,7 @@ def is_loopback(host: str) -> bool:
         infos = socket.getaddrinfo(host, None)
     except OSError:
         return False
-    addrs = {i[4][0] for i in infos}
+    addrs = {str(i[4][0]) for i in infos}
     return bool(addrs) and all(ipaddress.ip_address(a.split("%")[0]).is_loopback for a in addrs)
 
 
@@ -91,7 +91,7 @@ class _ClientControls:
             if result.ok:
                 self._build_unlocked()
             else:
-                pin.value = ""
+                pin.value = ""  # type: ignore[misc]  # viser's setter; mypy misreads the generic
                 if self.status is not None:
                     self.status.content = f"Locked: {result.reason}."
 
@@ -226,7 +226,8 @@ class GroundStation:
                 segmenter=str(seg.value),
             )
             self.panels.reset_series()
-            self.source.commands.put(NewLanding(settings, client_id=event.client_id))
+            cid = -1 if event.client_id is None else int(event.client_id)
+            self.source.commands.put(NewLanding(settings, client_id=cid))
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
         controls = _ClientControls(self, client)

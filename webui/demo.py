@@ -8,7 +8,7 @@ import webbrowser
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from safeland.config import SafelandConfig
 from safeland.errors import ConfigError
@@ -61,7 +61,7 @@ def loop_factory(
         return models["model"]
 
     def make(s: DemoSettings) -> Loop:
-        return ClosedLoop(  # type: ignore[no-any-return]
+        return ClosedLoop(
             config,
             seed=s.seed,
             scene=s.scene,
@@ -135,7 +135,16 @@ def build_demo(
     return DemoApp(session, station, pin)
 
 
-def serve_forever(app: DemoApp, *, open_browser: bool, announce: str = "") -> int:
+class _Running(Protocol):
+    """A running page (demo or replay)."""
+
+    @property
+    def station(self) -> GroundStation: ...
+
+    def stop(self) -> None: ...
+
+
+def serve_forever(app: _Running, *, open_browser: bool, announce: str = "") -> int:
     """Print the URL, optionally open a browser, and run until Ctrl-C."""
     url = app.station.url
     print(f"safeland: page at {url}", file=sys.stderr)

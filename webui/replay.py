@@ -582,7 +582,7 @@ class ReplayControls:
             self._setting_slider = True
             try:
                 if int(self.timeline.value) != i:
-                    self.timeline.value = i
+                    self.timeline.value = i  # type: ignore[misc]
             finally:
                 self._setting_slider = False
             self.time.content = self._time_text(i)

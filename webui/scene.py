@@ -173,10 +173,10 @@ class SceneLayers:
         for e in rejected:
             labelled.append((e.spot, f"rejected: {e.reject_reason}"[:40]))
         labelled = labelled[:_MAX_LABELS]
-        key = tuple((round(sp.x_m, 1), round(sp.y_m, 1), t) for sp, t in labelled)
-        if key == self._label_key:
+        label_key = tuple((round(sp.x_m, 1), round(sp.y_m, 1), t) for sp, t in labelled)
+        if label_key == self._label_key:
             return
-        self._label_key = key
+        self._label_key = label_key
         while len(self.labels) < len(labelled):
             i = len(self.labels)
             self.labels.append(self.server.scene.add_label(f"/spots/label_{i}", text=""))

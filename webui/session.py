@@ -27,7 +27,7 @@ from safeland.errors import SafelandError
 from safeland.pipeline import Frame
 
 from .gate import OperatorGate
-from .operator_cmds import OperatorCommand
+from .operator_cmds import OperatorCommand, SelectSpot
 from .snapshot import LogLine, Snapshot
 
 __all__ = [
@@ -58,9 +58,10 @@ class Tick(Protocol):
 
 
 class Loop(Protocol):
-    """A closed loop the session steps: `safeland.sim.trial.ClosedLoop` or the stand-in."""
+    """A closed loop the session steps: `safeland.sim.trial.ClosedLoop`, a live loop."""
 
-    done: bool
+    @property
+    def done(self) -> bool: ...
 
     def step(self) -> Any: ...
     def submit(self, cmd: Any) -> None: ...
@@ -378,7 +379,7 @@ class Session:
                 cmd = replace(cmd, stamp_ns=stamp_ns)  # type: ignore[type-var]
             self._loop.submit(cmd)
             text = f"operator {name} from client {req.client_id}"
-            if hasattr(cmd, "x_m"):
+            if isinstance(cmd, SelectSpot):
                 text += f" at ({cmd.x_m:.1f}, {cmd.y_m:.1f}) m"
             line = self._log_line("operator", text, client=req.client_id, command=name)
             self.operator_log.append(line)

@@ -172,7 +172,7 @@ def forge(page: Any, version: str, messages: list[dict[str, Any]]) -> bool:
       const url = location.href.replace(/^http/, 'ws');
       const ws = new WebSocket(url, ['viser-v' + version]);
       await new Promise((ok, bad) => { ws.onopen = ok; ws.onerror = bad;
-                                        setTimeout(() => bad('websocket did not open in 30 s'), 30000); });
+                    setTimeout(() => bad('websocket did not open in 30 s'), 30000); });
       for (const m of msgs) { ws.send(mpEncode(m)); await new Promise(r => setTimeout(r, 400)); }
       await new Promise(r => setTimeout(r, 1500));
       ws.close();
