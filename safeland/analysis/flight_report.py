@@ -395,20 +395,33 @@ def _false(s: FlightStreams, m: FlightMetrics) -> str:
             if f.kind == "intervention":
                 what = f"{f.response}: {f.reason}" if f.reason else f.response
                 effect = f"delayed the landing by {f.duration_s:.2f} s" + (
-                    "" if f.recovered else " (never recovered before the end)"
+                    " (until the next intervention)"
+                    if f.cut_by_next
+                    else ("" if f.recovered else " (never recovered before the end)")
                 )
             else:
                 what = "person cells in the zone, no intervention"
                 effect = f"cells stayed {f.duration_s:.2f} s"
-            filt = (
-                f"segmentation showed a dynamic class in the zone on {f.seg_frames} frame(s) "
-                f"over {f.seg_span_s:.2f} s; the map held it {fmt(f.map_s, 's')}"
+            seen = (
+                f"on {f.seg_frames} frames over {f.seg_span_s:.2f} s"
+                if f.seg_frames > 1
+                else f"on {f.seg_frames} frame"
             )
+            if f.map_s is None:
+                held = "no map grids recorded"
+            elif f.map_s > 0:
+                held = f"the recorded map held it {f.map_s:.2f} s"
+            else:
+                held = (
+                    f"in no recorded map grid (one every {_grid_period_s(s):.1f} s): "
+                    "gone from the map within a grid period"
+                )
+            filt = f"segmentation showed a dynamic class in the zone {seen}; {held}"
             rows.append(
                 [f"{f.t_s:.2f}", f.kind, what, effect, how, filt, fmt(f.nearest_person_m, "m", 1)]
             )
         html += table(
-            ["t (s)", "kind", "what", "effect", "cleared by", "filter", "nearest person"],
+            ["t (s)", "kind", "what", "effect", "then", "filter", "nearest person"],
             rows,
             numeric=(0,),
         )

@@ -108,6 +108,7 @@ class FalsePositive:
         seg_frames: frames whose segmentation showed a dynamic class in the zone around it.
         map_s: how long the map held dynamic cells in the zone around it (None: no grids).
         recovered: False when the flight never got back to where it was.
+        cut_by_next: the delay is counted up to the next intervention only.
     """
 
     start_ns: int
@@ -121,6 +122,8 @@ class FalsePositive:
     seg_span_s: float = 0.0
     map_s: float | None = None
     recovered: bool = True
+    #: the delay was cut at the next intervention, which takes it over
+    cut_by_next: bool = False
     nearest_person_m: float | None = None
 
     def to_json(self) -> dict[str, Any]:
@@ -457,9 +460,13 @@ def _recovery_ns(s: FlightStreams, ev: EventSample) -> int | None:
 
 
 def _cleared_by(s: FlightStreams, ev: EventSample) -> str:
+    """What ended an intervention: the resume (zone cleared), a new spot, or the next call."""
+    follow = ("resume", "reroute", "spot_selected", "landing", "landed")
     for e in s.events:
-        if e.stamp_ns > ev.stamp_ns and (
-            e.kind in INTERVENTION_KINDS or e.kind in ("resume", "landing", "landed")
+        if (
+            e.stamp_ns >= ev.stamp_ns
+            and e is not ev
+            and (e.kind in follow or (e.kind in INTERVENTION_KINDS and e.stamp_ns > ev.stamp_ns))
         ):
             return f"{e.kind}: {e.reason}" if e.reason else e.kind
     return "nothing (flight ended)"
@@ -646,6 +653,11 @@ def flight_metrics(
             causes[i] = "not explained by the segmentation"
         rec = _recovery_ns(s, e)
         end = rec if rec is not None else s.end_ns
+        # the next intervention takes over the delay from there (no double counting)
+        nxt = next((x.stamp_ns for x in interventions if x.stamp_ns > e.stamp_ns), None)
+        cut = nxt is not None and nxt < end
+        if cut and nxt is not None:
+            end = nxt
         n_seg, seg_span = (0, 0.0)
         map_s = None
         if spot is not None:
@@ -666,6 +678,7 @@ def flight_metrics(
                 map_s=map_s,
                 recovered=rec is not None,
                 nearest_person_m=None if not math.isfinite(near) else near,
+                cut_by_next=cut,
             )
         )
     if s.has_truth:

@@ -237,8 +237,9 @@ class Axes:
             "fill='none' stroke='#888'/>"
         )
         if self.title:
+            ty = 16 if legend and top >= 40 else top - 10
             out.append(
-                f"<text x='{left}' y='{top - 10}' font-size='13' font-weight='600' fill='#222' "
+                f"<text x='{left}' y='{ty}' font-size='13' font-weight='600' fill='#222' "
                 f"{FONT}>{escape(self.title)}</text>"
             )
         if self.x_label:
@@ -254,7 +255,7 @@ class Axes:
             )
         x = right
         for label, color in reversed(list(legend)):
-            w = 18 + 6.2 * len(label)
+            w = 22 + 6.4 * len(label)
             x -= w
             out.append(
                 f"<rect x='{x:.1f}' y='{top - 19}' width='10' height='10' fill='{color}'/>"
@@ -293,13 +294,24 @@ def line_plot(
     """Lines over time with background bands and vertical markers."""
     xs = [x for s in series for x in s.xs] + [b.x0 for b in bands] + [b.x1 for b in bands]
     ys = [y for s in series for y in s.ys]
+    if legend and axes.get("title") and "margin" not in axes:
+        axes["margin"] = (44, 20, 44, 58)  # title above, legend below it
     ax = Axes(x_range or _range(xs, pad=0.0), y_range or _range(ys, zero=True), **axes)  # type: ignore[arg-type]
     for b in bands:
         ax.band(b)
     for s in series:
         ax.series(s)
-    for i, m in enumerate(markers):
-        ax.marker(m, row=i % 3)
+    # labels in up to three rows; a marker whose label fits in none is drawn unlabelled
+    row_end = [-math.inf] * 3
+    for m in sorted(markers, key=lambda m: m.x):
+        x = ax.px(m.x)
+        w = 6.0 * len(m.label) + 6
+        row = next((r for r in range(3) if row_end[r] < x), None)
+        if row is None or not m.label:
+            ax.marker(Marker(m.x, m.color, "", m.dash))
+            continue
+        row_end[row] = x + w
+        ax.marker(m, row=row)
     return ax.render(legend)
 
 
