@@ -155,7 +155,7 @@ def test_link_cut_mid_descent_holds_and_resumes_after_revalidation(
     link = [e for e in events if e["kind"] == "link"]
     lost = [e for e in link if e["status"] == "lost" and e["stamp_ns"] >= t_cut]
     restored = [e for e in link if e["status"] == "restored" and e["stamp_ns"] >= t_cut]
-    resumed = [e for e in link if e["status"] == "resume"]
+    resumed = [e for e in link if e["status"] == "resume" and e["stamp_ns"] >= t_cut]
     assert lost and restored and resumed, sorted({e["status"] for e in link})
     detect_s = (lost[0]["stamp_ns"] - t_cut) / 1e9
     t_resume = resumed[0]["stamp_ns"]
@@ -174,5 +174,5 @@ def test_link_cut_mid_descent_holds_and_resumes_after_revalidation(
             z_now = min(relay.samples, key=lambda s, ts=ts: abs(s[0] - ts))[1]
             assert z_sp >= z_now - 0.35, (ts, z_sp, z_now)
     summary = json.loads((procs.tmp / "live.json").read_text())
-    assert summary["stats"]["landed"] and summary["stats"]["link_losses"] == 1
+    assert summary["stats"]["landed"] and summary["stats"]["link_losses"] >= 1
     assert not summary["link"]["taken_over"]

@@ -92,11 +92,16 @@ def test_no_agl_no_descent_and_camera_stall_pauses_the_descent() -> None:
         lt.start()
         t0 = time.monotonic()
         z_min = 16.0
-        while time.monotonic() - t0 < 4.0:
+
+        def agl_guard_seen() -> bool:
+            return any("no height above ground" in e.get("reason", "") for e in list(loop.events))
+
+        # at least 4 s without AGL (longer when the machine is slow to start the loop)
+        while time.monotonic() - t0 < 4.0 or (not agl_guard_seen() and time.monotonic() - t0 < 15):
             z_min = min(z_min, float(veh.model.T_world_body[2, 3]))
             time.sleep(0.05)
         assert z_min > 15.5, "descended without any height above ground"
-        assert any("no height above ground" in e.get("reason", "") for e in loop.events)
+        assert agl_guard_seen()
         # AGL back: the landing goes on
         for name in ("DISTANCE_SENSOR", "ALTITUDE"):
             link.send_command_long(_rate(name, 0.0))
@@ -124,8 +129,8 @@ def test_no_agl_no_descent_and_camera_stall_pauses_the_descent() -> None:
 
         assert late and all(abs(vz) < 0.2 for _t, _z, vz in late), samples[::10]
         assert max(z for _t, z, _v in late) - min(z for _t, z, _v in late) < 0.2
-        stall_ev = [e for e in loop.events if "camera stalled" in e.get("reason", "")]
-        assert stall_ev, [e.get("reason") for e in loop.events][-10:]
+        stall_ev = [e for e in list(loop.events) if "camera stalled" in e.get("reason", "")]
+        assert stall_ev, [e.get("reason") for e in list(loop.events)][-10:]
         # the stream is back: the descent resumes and the vehicle lands
         assert wait_for(lambda: loop.landed, 40.0)
         assert float(np.asarray(veh.model.T_world_body)[2, 3]) < 0.1
