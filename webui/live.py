@@ -54,8 +54,14 @@ def serve(
         station = GroundStation(session, gate, host=host, port=port, title="live")
         station.start()
         print(f"safeland live: page at {station.url}", file=sys.stderr, flush=True)
-        note = "" if given else " (generated; set SAFELAND_OPERATOR_PIN)"
-        print(f"safeland live: operator PIN {the_pin}{note}", file=sys.stderr, flush=True)
+        if given:
+            print("safeland live: operator PIN set (SAFELAND_OPERATOR_PIN)", file=sys.stderr)
+        else:
+            print(
+                f"safeland live: operator PIN {the_pin} (generated; set SAFELAND_OPERATOR_PIN)",
+                file=sys.stderr,
+                flush=True,
+            )
         if open_browser:
             threading.Thread(target=webbrowser.open, args=(station.url,), daemon=True).start()
         t_end = float("inf") if max_s is None else time.monotonic() + max_s

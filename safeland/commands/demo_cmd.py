@@ -70,8 +70,10 @@ def run_demo(args: argparse.Namespace) -> int:
             seed=args.seed, scene=args.scene, people=args.people, segmenter=args.segmenter
         ),
     )
-    note = f"safeland: operator PIN {pin}" + (
-        " (generated; set --operator-pin)" if generated else ""
+    note = (
+        f"safeland: operator PIN {pin} (generated; set --operator-pin or SAFELAND_OPERATOR_PIN)"
+        if generated
+        else "safeland: operator PIN set (not printed)"
     )
     return serve_forever(app, open_browser=not args.no_browser, announce=note)
 

@@ -1,0 +1,108 @@
+"""The page of `safeland live` in a real browser, over real MAVLink on 127.0.0.1: the simulated
+vehicle (`safeland sim-vehicle`) and `safeland live` run as processes; the page shows the
+phase, and an unlocked operator's Pause reaches the vehicle's tree (OPERATOR_HOLD)."""
+
+from __future__ import annotations
+
+import re
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from tests.browser.conftest import PIN, open_page, phase, wait_until
+from tests.integration.mavlink.support import SAFELAND, Procs, free_udp_port
+
+pytestmark = pytest.mark.browser
+
+
+@pytest.fixture
+def live(tmp_path: Path) -> Iterator[tuple[str, Procs]]:
+    """sim-vehicle + live with its page on a free port; every process is stopped."""
+    import os
+
+    procs = Procs(tmp_path)
+    port = free_udp_port()
+    try:
+        procs.start(
+            [
+                *SAFELAND,
+                "sim-vehicle",
+                "--mavlink",
+                f"udpin:127.0.0.1:{port}",
+                "--autopilot",
+                "px4",
+                "--seed",
+                "0",
+                "--people",
+                "0",
+                "--start-alt",
+                "80",
+            ],
+            "vehicle",
+        )
+        os.environ["SAFELAND_OPERATOR_PIN"] = PIN
+        try:
+            p = procs.start(
+                [
+                    *SAFELAND,
+                    "live",
+                    "--mavlink",
+                    f"udpout:127.0.0.1:{port}",
+                    "--camera",
+                    "sim:",
+                    "--autopilot",
+                    "px4",
+                    "--port",
+                    "0",
+                    "--no-browser",
+                    "--max-s",
+                    "150",
+                ],
+                "live",
+            )
+        finally:
+            os.environ.pop("SAFELAND_OPERATOR_PIN", None)
+        url = ""
+        t_end = time.monotonic() + 60
+        while time.monotonic() < t_end and not url:
+            m = re.search(r"page at (http://127\.0\.0\.1:\d+/)", p.output())
+            url = m.group(1) if m else ""
+            if p.wait(0.2) is not None:
+                break
+        if not url:
+            pytest.fail(f"live did not serve its page:\n{p.output()[-2000:]}")
+        yield url, procs
+    finally:
+        procs.stop_all()
+
+
+def test_live_page_operator_pause(live: tuple[str, Procs], new_page: Any) -> None:
+    url, procs = live
+    page = new_page()
+    open_page(page, url)
+    wait_until(lambda: phase(page) not in ("", "FAILSAFE_HOLD"), 60, "a flying phase")
+    page.locator(
+        "xpath=//p[normalize-space()='Operator PIN']"
+        "/ancestor::div[contains(@class,'mantine-Flex-root')][1]//input"
+    ).fill(PIN)
+    time.sleep(1.0)  # the box syncs its value to the server asynchronously
+    page.locator("button:has-text('Unlock')").click(timeout=60_000)
+    page.locator("button:has-text('Pause')").wait_for(timeout=30_000)
+    before = phase(page)
+    page.locator("button:has-text('Pause')").click(timeout=60_000)
+
+    def held() -> bool:
+        return phase(page) == "OPERATOR_HOLD"
+
+    t_end = time.monotonic() + 30
+    while time.monotonic() < t_end and not held():
+        time.sleep(0.2)
+    if not held():
+        lines = page.locator(".sl-log").all_inner_texts()
+        pytest.fail(f"no OPERATOR_HOLD after Pause (phase {before} -> {phase(page)}); log: {lines}")
+    page.locator("button:has-text('Resume')").click(timeout=60_000)
+    wait_until(lambda: phase(page) != "OPERATOR_HOLD", 30, "the hold to end after Resume")
+    assert PIN not in procs.procs[1].output(), "a PIN given by the operator is never printed"
