@@ -206,6 +206,7 @@ class LinkState:
             unparsable data (and its bytes), unknown message ids and messages of other systems.
         rejected_telemetry: telemetry messages dropped as NaN / out of range.
         losses: how many times the link was lost.
+        max_telemetry_gap_s: the longest silence between two telemetry messages so far.
         last_acks: the latest command outcomes, newest last.
         taken_over: someone else took the vehicle out of OFFBOARD / GUIDED.
     """
@@ -228,6 +229,7 @@ class LinkState:
     foreign: int = 0
     rejected_telemetry: int = 0
     losses: int = 0
+    max_telemetry_gap_s: float = 0.0
     last_acks: tuple[AckRecord, ...] = ()
     taken_over: bool = False
 
@@ -257,6 +259,7 @@ class LinkState:
             "foreign": self.foreign,
             "rejected_telemetry": self.rejected_telemetry,
             "losses": self.losses,
+            "max_telemetry_gap_s": round(self.max_telemetry_gap_s, 3),
             "last_acks": [a.to_json() for a in self.last_acks],
             "taken_over": self.taken_over,
         }
@@ -340,6 +343,7 @@ class MavlinkLink:
         self._wire_version = 0
         self._last_hb_s = -math.inf
         self._last_tel_s = -math.inf
+        self._max_tel_gap_s = 0.0
         self._status = "connecting"
         self._lost_reason = ""
         self._losses = 0
@@ -475,6 +479,7 @@ class MavlinkLink:
                 telemetry_age_s=now - self._last_tel_s,
                 rejected_telemetry=self._fuser.rejected_total,
                 losses=self._losses,
+                max_telemetry_gap_s=self._max_tel_gap_s,
                 last_acks=tuple(self._acks),
                 taken_over=self._planner.taken_over if self._planner else False,
                 **self._counts,
@@ -583,6 +588,8 @@ class MavlinkLink:
             return False
         self._counts["messages"] += 1
         if mtype in TELEMETRY_TYPES:
+            if self._last_tel_s > -math.inf:
+                self._max_tel_gap_s = max(self._max_tel_gap_s, now - self._last_tel_s)
             self._last_tel_s = now
             return self._fuser.update(msg, now, stamp_ns)
         if mtype == "COMMAND_ACK":
