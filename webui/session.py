@@ -229,6 +229,14 @@ def snapshot_from_tick(
     )
 
 
+def _event_from_dict(e: dict[str, Any]) -> Event:
+    """An Event from a live loop's event record (source, kind, reason, stamp_ns, data...)."""
+    rest = {k: v for k, v in e.items() if k not in ("stamp_ns", "kind", "reason")}
+    return Event(
+        int(e.get("stamp_ns", 0) or 0), str(e.get("kind", "")), str(e.get("reason", "")), rest
+    )
+
+
 def _event_text(e: Event) -> str:
     return f"{e.kind}: {e.reason}" if e.reason else e.kind
 
@@ -291,6 +299,7 @@ class Session:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._t_s = 0.0
+        self._last_live_event: Any = None
         self._error: str | None = None
         self.operator_log: list[LogLine] = []
         #: wall-clock duration of each loop step, seconds (for the pipeline-rate figure)
@@ -476,6 +485,19 @@ class Session:
                 delay = 0.0
             self._stop.wait(max(0.0, delay))
 
+    def _new_live_events(self, live: list[Any] | deque[Any]) -> list[dict[str, Any]]:
+        """Records appended since the last call (by identity: a bounded deque drops old ones)."""
+        snap = list(live)  # one C-level copy under the GIL; the loop's threads keep appending
+        last = self._last_live_event
+        new: list[dict[str, Any]] = []
+        for e in reversed(snap):
+            if e is last:
+                break
+            new.append(e)
+        if snap:
+            self._last_live_event = snap[-1]
+        return [e for e in reversed(new) if isinstance(e, dict)]
+
     def _publish(self, tick: Any, loop: Loop) -> None:
         self._t_s = float(tick.t_s)
         d: Decision = tick.decision
@@ -484,6 +506,9 @@ class Session:
         people = getattr(tick, "people_xy_m", None)
         # ClosedLoop's tick also carries the events of the telemetry ticks since the last frame
         events: tuple[Event, ...] = tuple(getattr(tick, "events", None) or d.events)
+        live_events = getattr(loop, "events", None)
+        if isinstance(live_events, (list, deque)):  # a live loop logs every event it sees
+            events = tuple(_event_from_dict(e) for e in self._new_live_events(live_events))
         lat = self._clock.update(self._t_s, d, people, events)
         if lat is not None:
             self._latencies.append(lat)

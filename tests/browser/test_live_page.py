@@ -103,6 +103,19 @@ def test_live_page_operator_pause(live: tuple[str, Procs], new_page: Any) -> Non
     if not held():
         lines = page.locator(".sl-log").all_inner_texts()
         pytest.fail(f"no OPERATOR_HOLD after Pause (phase {before} -> {phase(page)}); log: {lines}")
+    # the tree's answer (it arrives on a telemetry tick) is in the page's event log
+    t_end = time.monotonic() + 20
+    lines: list[str] = []
+    while time.monotonic() < t_end:
+        lines = page.locator(".sl-log").all_inner_texts()
+        if any("operator: " in t and "hold" in t for t in lines):
+            break
+        time.sleep(0.3)
+    else:
+        pytest.fail(
+            f"the tree's answer to Pause is not in the event log: {lines}\n"
+            f"live: {procs.procs[1].output()[-3000:]}"
+        )
     page.locator("button:has-text('Resume')").click(timeout=60_000)
     wait_until(lambda: phase(page) != "OPERATOR_HOLD", 30, "the hold to end after Resume")
     assert PIN not in procs.procs[1].output(), "a PIN given by the operator is never printed"
