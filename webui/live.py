@@ -44,7 +44,15 @@ def serve(
     the_pin = given or generate_pin()
     gate = OperatorGate(the_pin)
     session = Session(
-        lambda _settings: loop, DemoSettings(), config=config, gate=gate, mode="live", paced=False
+        lambda _settings: loop,
+        DemoSettings(),
+        config=config,
+        gate=gate,
+        mode="live",
+        paced=False,
+        # the live loop records frames and decisions; the session adds operator commands
+        recorder_factory=lambda _n: getattr(loop, "recorder", None),
+        record_ticks=False,
     )
     stop = stop or threading.Event()
     loop.start()

@@ -90,7 +90,7 @@ class SceneLayers:
             "/people",
             points=np.zeros((1, 3), dtype=np.float32),
             colors=(255, 0, 0),
-            point_size=1.0,
+            point_size=0.7,
             point_shape="circle",
             visible=False,
         )

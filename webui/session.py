@@ -255,6 +255,9 @@ class Session:
         mode: "demo" or "live".
         paced: sleep to the perception rate between steps (demo); a live loop's `step()` waits
             for the next camera frame itself, so live runs unpaced.
+        record_ticks: write every tick to the recorder; False when the loop records its own
+            frames (live) and the session adds operator commands and refusals only, leaving the
+            recorder to its owner to close.
     """
 
     def __init__(
@@ -268,6 +271,7 @@ class Session:
         recorder_factory: Callable[[int], Any] | None = None,
         mode: str = "demo",
         paced: bool = True,
+        record_ticks: bool = True,
         log_size: int = 200,
         trajectory_size: int = 600,
     ) -> None:
@@ -275,6 +279,7 @@ class Session:
             raise ValueError("perception_hz must be positive")
         self.mode = mode
         self.paced = paced
+        self.record_ticks = record_ticks
         self.config = config
         self.gate = gate
         self.settings = settings
@@ -314,6 +319,8 @@ class Session:
             self.recordings.append(getattr(self.recorder, "path", None))
 
     def _close_recorder(self) -> None:
+        if self.recorder is not None and not self.record_ticks:
+            self.recorder = None  # not ours: its owner closes it
         if self.recorder is not None:
             try:
                 self.recorder.close()
@@ -422,7 +429,7 @@ class Session:
             self._log_line("error", f"recorder: {err}")
 
     def _record_tick(self, tick: Any) -> None:
-        if self.recorder is None:
+        if self.recorder is None or not self.record_ticks:
             return
         try:
             self.recorder.on_tick(tick)

@@ -112,6 +112,7 @@ def test_demo_page_draws_and_phase_changes(demo: DemoApp, new_page: Any) -> None
     close = page.locator("button.mantine-Notification-closeButton")
     if close.count():  # chromium's "software WebGL" notice covers the scene
         close.first.click()
+        time.sleep(1.0)  # its fade-out
     page.screenshot(path=str(ARTIFACTS / "demo.png"))
     # the stamp the page shows is the session's latest (the page keeps up)
     seq = int(page.locator("#sl-stamp").get_attribute("data-seq") or 0)

@@ -60,6 +60,8 @@ def live(tmp_path: Path) -> Iterator[tuple[str, Procs]]:
                     "--no-browser",
                     "--max-s",
                     "150",
+                    "--record",
+                    str(tmp_path / "live.mcap"),
                 ],
                 "live",
             )
@@ -79,7 +81,7 @@ def live(tmp_path: Path) -> Iterator[tuple[str, Procs]]:
         procs.stop_all()
 
 
-def test_live_page_operator_pause(live: tuple[str, Procs], new_page: Any) -> None:
+def test_live_page_operator_pause(live: tuple[str, Procs], new_page: Any, tmp_path: Path) -> None:
     url, procs = live
     page = new_page()
     open_page(page, url)
@@ -119,3 +121,12 @@ def test_live_page_operator_pause(live: tuple[str, Procs], new_page: Any) -> Non
     page.locator("button:has-text('Resume')").click(timeout=60_000)
     wait_until(lambda: phase(page) != "OPERATOR_HOLD", 30, "the hold to end after Resume")
     assert PIN not in procs.procs[1].output(), "a PIN given by the operator is never printed"
+    procs.procs[1].stop()  # SIGTERM: live closes its recording
+    from tests.integration.mavlink.support import read_events
+
+    ops = [
+        e
+        for e in read_events(tmp_path / "live.mcap")
+        if e.get("kind") == "operator" and e.get("command") == "Pause" and "client" in e
+    ]
+    assert ops and ops[0]["accepted"] is True, "the operator's Pause is not in the recording"
