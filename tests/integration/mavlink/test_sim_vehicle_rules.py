@@ -25,6 +25,8 @@ def sim(autopilot: str) -> Iterator[tuple[MavlinkVehicle, object]]:
     t.start()
     gcs = open_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190)
     try:
+        assert wait_for(lambda: veh._conn is not None, 5.0)  # its socket is bound
+        time.sleep(0.05)
         yield veh, gcs
     finally:
         gcs.close()
