@@ -54,11 +54,16 @@ def _block_index(H: int, W: int, f: int) -> npt.NDArray[np.int32]:
 
 
 def block_fractions(
-    class_ids: npt.NDArray[np.uint8], factor: int, *, conservative_dynamic: bool = True
+    class_ids: npt.NDArray[np.uint8],
+    factor: int,
+    *,
+    conservative_dynamic: bool = True,
+    layout: str = "chw",
 ) -> npt.NDArray[np.float32]:
     """Class ids (H, W) -> class fractions (C, H//f, W//f); ids >= 20 count for nothing.
 
-    One `bincount` over `class * h*w + block`, so the output comes out class-major.
+    One `bincount` over `class * h*w + block` ("chw", class-major) or `block * (C+1) + class`
+    ("hwc", (H//f, W//f, C), for image filters).
     """
     ids = np.asarray(class_ids)
     if ids.ndim != 2:
@@ -68,6 +73,16 @@ def block_fractions(
     if h == 0 or w == 0:
         raise SegmentationError(f"truth: image {W}x{H} too small for 1/{factor}")
     ids = ids[: h * factor, : w * factor]
+    if layout == "hwc":
+        cls = np.minimum(np.arange(256, dtype=np.int64), NUM_CLASSES)  # spill bin C
+        key = _block_index(H, W, factor).astype(np.int64) * (NUM_CLASSES + 1)
+        key += cls[ids]
+        counts = np.bincount(key.ravel(), minlength=(NUM_CLASSES + 1) * h * w)
+        hwc = counts.reshape(h, w, NUM_CLASSES + 1)[..., :NUM_CLASSES].astype(np.float32)
+        hwc *= np.float32(1.0 / (factor * factor))
+        if conservative_dynamic:
+            raise SegmentationError("block_fractions: the conservative rule needs layout 'chw'")
+        return hwc
     offset = np.arange(256, dtype=np.int64) * (h * w)
     offset[NUM_CLASSES:] = NUM_CLASSES * h * w  # invalid ids land in one spill bin
     key = offset[ids]
@@ -123,42 +138,53 @@ class NoisySegmenter:
         self._partner = np.arange(NUM_CLASSES)
         for a, b in CONFUSION_PARTNER.items():
             self._partner[a] = b
+        self._tpl: tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]] | None = None
+
+    def _templates(self) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
+        """Per-label score vectors (C, C) and the person detection vector (C,), rows sum to 1."""
+        cfg, C = self.cfg, NUM_CLASSES
+        other = cfg.noise_floor / (C - 2)
+        T = np.full((C, C), other, dtype=np.float64)
+        idx = np.arange(C)
+        T[idx, idx] = cfg.noise_peak
+        T[idx, self._partner] += 1.0 - cfg.noise_peak - cfg.noise_floor
+        T /= T.sum(axis=1, keepdims=True)
+        P = np.full(C, other, dtype=np.float64)
+        P[Cls.PERSON] = cfg.noise_peak
+        P /= P.sum()
+        return T.astype(np.float32), P.astype(np.float32)
 
     def segment(self, frame: Frame) -> Segmentation:
         """A noisy softmax of the truth image."""
         if frame.truth_classes is None:
             raise SegmentationError("noisy: this frame carries no ground-truth segmentation")
         cfg, rng = self.cfg, self.rng
-        frac = block_fractions(frame.truth_classes, self.downsample, conservative_dynamic=False)
-        C, h, w = frac.shape
-        person = frac[Cls.PERSON] > 0
-        labels = frac.argmax(axis=0)
+        if self._tpl is None:
+            self._tpl = self._templates()
+        T, P = self._tpl
+        frac = block_fractions(
+            frame.truth_classes, self.downsample, conservative_dynamic=False, layout="hwc"
+        )
+        h, w, C = frac.shape
+        person = frac[..., Cls.PERSON] > 0
+        labels = frac.argmax(axis=-1)
         if person.any():
             # the scene under each person: the most common other class around it
             others = frac.copy()
-            others[Cls.PERSON] = 0.0
-            ground = cv2.blur(others.transpose(1, 2, 0), (5, 5)).argmax(axis=-1)
-            labels = np.where(person, ground, labels)
+            others[..., Cls.PERSON] = 0.0
+            ground = cv2.blur(others, (5, 5)).argmax(axis=-1)
+            labels[person] = ground[person]
         # blob confusions: a region takes its confusion partner's label
-        n_conf = rng.poisson(cfg.noise_confusion_rate)
-        for _ in range(int(n_conf)):
+        for _ in range(int(rng.poisson(cfg.noise_confusion_rate))):
             cy, cx = rng.integers(0, h), rng.integers(0, w)
             r = int(rng.integers(3, 12))
             yy, xx = np.ogrid[:h, :w]
             m = (yy - cy) ** 2 + (xx - cx) ** 2 <= r * r
             labels = np.where(m, self._partner[labels], labels)
-        # soft scores: the winner gets `peak`, the rest goes to its partner but for a floor
-        # shared by every other class
-        peak = np.float32(cfg.noise_peak)
-        other = np.float32(cfg.noise_floor / (C - 2))
-        rest = np.float32(1.0 - cfg.noise_peak - cfg.noise_floor)
-        probs = np.full((C, h, w), other, dtype=np.float32)
-        rr, cc = np.indices((h, w))
-        probs[labels, rr, cc] = peak
-        probs[self._partner[labels], rr, cc] += rest
-        if cfg.noise_blur_px > 0:
-            blurred = cv2.GaussianBlur(probs.transpose(1, 2, 0), (0, 0), cfg.noise_blur_px)
-            probs = np.ascontiguousarray(blurred.transpose(2, 0, 1))
+        # soft scores: the winner gets `peak`, most of the rest its partner, a floor the others
+        probs = T[labels]  # (h, w, C)
+        if cfg.noise_blur_px > 0:  # blurred class boundaries (rows still sum to 1)
+            probs = cv2.GaussianBlur(probs, (0, 0), cfg.noise_blur_px)
         # people: detected with the peak score unless missed in this frame
         if person.any():
             n_lab, comp = cv2.connectedComponents(person.astype(np.uint8), connectivity=8)
@@ -166,13 +192,11 @@ class NoisySegmenter:
             keep[0] = False
             seen = keep[comp]
             if seen.any():
-                probs[:, seen] = other
-                probs[Cls.PERSON, seen] = peak
+                probs[seen] = P
         # false person blobs
         for _ in range(int(rng.poisson(cfg.noise_false_person_rate))):
             by, bx = int(rng.integers(0, h)), int(rng.integers(0, w))
-            s = int(rng.integers(1, 3))
-            probs[:, by : by + s, bx : bx + s] = other
-            probs[Cls.PERSON, by : by + s, bx : bx + s] = peak
-        probs /= probs.sum(axis=0, keepdims=True)
-        return Segmentation(probs, frame.camera.resized(w, h))
+            sz = int(rng.integers(1, 3))
+            probs[by : by + sz, bx : bx + sz] = P
+        out = np.ascontiguousarray(probs.transpose(2, 0, 1))
+        return Segmentation(out, frame.camera.resized(w, h))

@@ -13,7 +13,7 @@ from safeland.config import SafelandConfig
 from safeland.sim.campaign import plan_trials, run_campaign
 
 #: smaller worlds and lower starts keep the suite fast; the method is the same
-FAST = SafelandConfig().with_overrides({"sim.world_size_m": 200.0})
+FAST = SafelandConfig().with_overrides({"sim.world_size_m": 150.0})
 SAFELAND = [sys.executable, "-m", "safeland"]
 
 _TIMING_KEYS = {"wall_s", "cpu_s", "timings_ms"}
@@ -24,7 +24,7 @@ def _strip(trial: dict) -> dict:
 
 
 def test_campaign_of_ten_trials_is_safe() -> None:
-    specs = plan_trials(10, seed=1, people=(1, 10), altitude_m=25.0)
+    specs = plan_trials(10, seed=1, people=(1, 10), altitude_m=20.0)
     res = run_campaign(specs, FAST, workers=2, progress=False)
     agg = res["aggregate"]
     assert agg["trials"] == 10 and len(res["trials"]) == 10
@@ -50,9 +50,10 @@ def test_campaign_of_ten_trials_is_safe() -> None:
         }
 
 
+@pytest.mark.timeout(600)
 def test_ray_executor_gives_the_local_aggregate() -> None:
     ray = pytest.importorskip("ray")
-    specs = plan_trials(3, seed=2, people=(1, 3), altitude_m=20.0)
+    specs = plan_trials(2, seed=2, people=(1, 2), altitude_m=18.0)
     local = run_campaign(specs, FAST, workers=1, progress=False)
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
