@@ -25,6 +25,7 @@ from safeland.config import SafelandConfig
 from safeland.decision import Decision, Event, Phase
 from safeland.errors import SafelandError
 from safeland.pipeline import Frame
+from safeland.spots import LandingSpot
 
 from .gate import OperatorGate
 from .operator_cmds import OperatorCommand, SelectSpot
@@ -120,12 +121,18 @@ class UnlockEvent:
 
 
 class _IntrusionClock:
-    """Ground-truth response latency: person enters the selected zone -> intervention."""
+    """Ground-truth response latency: a person's body enters the selected zone -> intervention.
 
-    def __init__(self, r_safe_m: float) -> None:
+    A person (truth centre, body radius `person_radius_m`) is in the zone when any part of the
+    body is within r_safe of the spot, which is also when the map can first show it there.
+    """
+
+    def __init__(self, r_safe_m: float, *, person_radius_m: float = 0.3) -> None:
         self.r_safe_m = r_safe_m
+        self.person_radius_m = person_radius_m
         self.entry_t_s: float | None = None
         self.inside = False
+        self.last_spot: LandingSpot | None = None
 
     def update(
         self,
@@ -136,11 +143,13 @@ class _IntrusionClock:
     ) -> float | None:
         """Returns a latency (ms) when this tick's events answer a pending intrusion."""
         evs = decision.events if events is None else events
-        sel = decision.selected
+        # an abort clears the selection in the same tick: judge the zone it was flying to
+        sel = decision.selected or self.last_spot
+        self.last_spot = decision.selected
         inside = False
         if sel is not None and people_xy_m is not None and len(people_xy_m):
             d = np.hypot(people_xy_m[:, 0] - sel.x_m, people_xy_m[:, 1] - sel.y_m)
-            inside = bool(d.min() <= self.r_safe_m)
+            inside = bool(d.min() - self.person_radius_m <= self.r_safe_m)
         if inside and not self.inside and self.entry_t_s is None:
             self.entry_t_s = t_s
         self.inside = inside

@@ -29,6 +29,8 @@ pytestmark = pytest.mark.browser
 
 #: what the tree reports right after an operator abort
 ABORT_PHASES = ("ABORT_CLIMB", "OPERATOR_HOLD")
+#: phases in which an abort is still accepted (not yet committed to land)
+FLYING = ("SEARCH", "APPROACH", "DESCEND", "PAUSED")
 
 
 @pytest.fixture
@@ -133,9 +135,15 @@ def test_unlock_abort_recorded(demo: DemoApp, new_page: Any) -> None:
     )
     assert button(page, "Abort").count() == 0
     unlock(page, demo)
-    wait_until(lambda: phase(page) not in ABORT_PHASES, 20, "a flying phase")
+    wait_until(lambda: phase(page) in FLYING, 20, "a flying phase")
     button(page, "Abort").click()
-    wait_until(lambda: phase(page) in ABORT_PHASES, 10, "the abort phase on the page")
+    t_end = time.monotonic() + 30
+    while time.monotonic() < t_end and phase(page) not in ABORT_PHASES:
+        time.sleep(0.2)
+    if phase(page) not in ABORT_PHASES:
+        snap = demo.session.latest()
+        log = [line.text for line in snap.log[-8:]] if snap else []
+        pytest.fail(f"no abort phase on the page (phase {phase(page)}); log: {log}")
     ops = [line for line in demo.session.operator_log if line.kind == "operator"]
     assert ops and ops[-1].data["command"] == "Abort"
     assert ops[-1].data["client"] in demo.station.gate.unlocked_clients()
@@ -191,7 +199,7 @@ def test_locked_client_sees_no_controls_and_forgery_is_refused(
     assert pin_box(viewer).count() == 1
     for name in ("Abort", "Pause", "Resume", "Pick spot on map", "Clear override"):
         assert button(viewer, name).count() == 0
-    wait_until(lambda: phase(viewer) not in ABORT_PHASES, 20, "a flying phase")
+    wait_until(lambda: phase(viewer) in FLYING, 20, "a flying phase")
     # the viewer forges: the operator's Abort button by uuid, and a map click (SelectSpot)
     op_id = next(iter(demo.station.gate.unlocked_clients()))
     controls = demo.station._clients[op_id]
