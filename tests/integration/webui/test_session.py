@@ -100,8 +100,8 @@ def test_record_writes_operator_commands(tmp_path: Path) -> None:
         wait_for(lambda: len(s.operator_log) >= 2, 10, "both commands")
     finally:
         s.stop()
-    from tests.browser.test_demo_page import recorded_events
+    from tests.integration.mavlink.support import read_events
 
-    ev = [e for e in recorded_events(tmp_path / "op.mcap") if e.get("kind") == "operator"]
+    ev = [e for e in read_events(tmp_path / "op.mcap") if e.get("kind") == "operator"]
     mine = [e for e in ev if e.get("command") == "Abort" and "client" in e]
     assert {(e["client"], e["accepted"]) for e in mine} >= {("3", False), ("4", True)}
