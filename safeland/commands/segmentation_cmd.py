@@ -33,7 +33,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     t.add_argument("--crop", type=int, default=320, help="training crop side, pixels")
     t.add_argument("--lr", type=float, default=2e-3)
     t.add_argument(
-        "--person-boost", type=float, default=3.0, help="extra weight on the person class"
+        "--person-boost", type=float, default=1.5, help="extra weight on the person class"
+    )
+    t.add_argument(
+        "--person-crop-p", type=float, default=0.3, help="share of crops centred on a person"
     )
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=2)
@@ -41,7 +44,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     t.set_defaults(func=run_train)
 
     e = sub.add_parser("eval-segmenter", help="score a segmenter on labelled aerial images")
-    e.add_argument("dir", metavar="DIR", help="aerial folder (*/images/*.jpg, */labels/*.png)")
+    e.add_argument(
+        "dirs",
+        nargs="+",
+        metavar="DIR",
+        help="aerial folder (*/images/*.jpg, */labels/*.png) or a sequence folder; several allowed",
+    )
     e.add_argument(
         "--model",
         metavar="PATH",
@@ -77,6 +85,7 @@ def run_train(args: argparse.Namespace) -> int:
         crop_px=args.crop,
         lr=args.lr,
         person_boost=args.person_boost,
+        person_crop_p=args.person_crop_p,
         seed=args.seed,
         threads=args.threads,
     )
@@ -114,16 +123,18 @@ def _pick_model(path: str | None, backend: str, threads: int) -> Any:
 
 def run_eval(args: argparse.Namespace) -> int:
     """Score, print the table, optionally write JSON."""
+    from itertools import chain
+
     from tqdm import tqdm
 
     from ..segmentation.data import find_pairs, find_sequences, iter_folder
     from ..segmentation.evaluate import evaluate_images
 
-    seqs = find_sequences(args.dir)
-    n = sum(len(find_pairs(s)) for s in seqs)
+    n = sum(len(find_pairs(s)) for d in args.dirs for s in find_sequences(d))
     seg = _pick_model(args.model, args.backend, args.threads)
+    images = chain.from_iterable(iter_folder(d) for d in args.dirs)
     with tqdm(total=n, desc="evaluating", unit="img", file=sys.stderr) as bar:
-        res = evaluate_images(seg.probs, iter_folder(args.dir), progress=bar)
+        res = evaluate_images(seg.probs, images, progress=bar)
     res["model"] = str(getattr(seg, "path", ""))
     res["backend"] = seg.name
     print(

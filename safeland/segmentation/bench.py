@@ -31,15 +31,20 @@ def _frame(width_px: int, height_px: int, rng: np.random.Generator) -> Any:
 def _time(fn: Callable[[], Any], repeats: int, warmup: int) -> dict[str, float]:
     for _ in range(warmup):
         fn()
-    ts = []
+    ts, cs = [], []
     for _ in range(repeats):
+        c0 = time.process_time()
         t0 = time.perf_counter()
         fn()
         ts.append((time.perf_counter() - t0) * 1e3)
+        cs.append((time.process_time() - c0) * 1e3)
     a = np.asarray(ts)
     return {
         "p50_ms": round(float(np.percentile(a, 50)), 2),
         "p90_ms": round(float(np.percentile(a, 90)), 2),
+        # CPU time of this process per call, all threads together: on a loaded machine the
+        # wall time above is mostly waiting; an idle machine's wall time is about cpu / threads
+        "cpu_p50_ms": round(float(np.percentile(np.asarray(cs), 50)), 2),
         "runs": repeats,
     }
 
@@ -60,7 +65,7 @@ def bench_segmentation(
     with the figures: this machine is shared, so timings are noisy.
 
     Returns:
-        `{"segmentation": {backend: {"WxH": {"p50_ms", "p90_ms", "runs"}}},
+        `{"segmentation": {backend: {"WxH": {"p50_ms", "p90_ms", "cpu_p50_ms", "runs"}}},
         "segmentation_context": {...}}`
     """
     from ..config import SegmentationConfig

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
@@ -12,7 +13,7 @@ from ..classes import Cls
 from ..geometry import T_body_cam_nadir, make_T, rot_from_euler
 from .data import LabelledImage
 
-__all__ = ["render_training_images"]
+__all__ = ["person_fraction", "render_training_images", "write_render_folder"]
 
 SCENES = ("industrial", "urban", "rural")
 
@@ -69,3 +70,23 @@ def person_fraction(items: list[LabelledImage]) -> float:
     """Share of person pixels over the renders (a sanity figure for the data mix)."""
     tot = sum(it.labels.size for it in items)
     return float(sum(int((it.labels == Cls.PERSON).sum()) for it in items) / max(tot, 1))
+
+
+def write_render_folder(out: str | Path, n: int, *, seed: int) -> Path:
+    """Write `n` renders as an aerial folder `OUT/safeland_sim_seed<S>/{images,labels}/*.png`
+    (unified ids), which `safeland eval-segmenter` scores like the real sequences."""
+    import cv2
+
+    root = Path(out) / f"safeland_sim_seed{seed}"
+    (root / "images").mkdir(parents=True, exist_ok=True)
+    (root / "labels").mkdir(parents=True, exist_ok=True)
+    for k, item in enumerate(render_training_images(n, seed=seed)):
+        cv2.imwrite(str(root / "images" / f"{k:03d}.png"), item.image)
+        cv2.imwrite(str(root / "labels" / f"{k:03d}.png"), item.labels)
+    return root
+
+
+if __name__ == "__main__":  # python -m safeland.segmentation.simdata OUT N SEED
+    import sys
+
+    print(write_render_folder(sys.argv[1], int(sys.argv[2]), seed=int(sys.argv[3])))

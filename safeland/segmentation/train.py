@@ -51,9 +51,9 @@ class TrainConfig:
     lr: float = 2e-3
     weight_decay: float = 0.01
     #: extra factor on the person class weight
-    person_boost: float = 3.0
+    person_boost: float = 1.5
     #: probability that a crop is centred on a person pixel (when the image has one)
-    person_crop_p: float = 0.5
+    person_crop_p: float = 0.3
     seed: int = 0
     threads: int = 2
     eval_every_min: float = 3.0
