@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 
 from ..errors import SafelandError
@@ -76,15 +77,29 @@ def run(args: argparse.Namespace) -> int:
         perception_hz=args.perception_hz,
         altitude_m=args.altitude,
     )
-    res = run_campaign(
-        specs,
-        cfg,
-        workers=args.workers,
-        executor=args.executor,
-        ray_address=args.ray_address,
-        progress=not args.no_progress,
-    )
+    # each trial is appended here as it completes, so an interrupted campaign loses nothing
+    partial = out.with_name(out.name + ".partial.jsonl")
+    try:
+        log = partial.open("w", encoding="utf-8")
+    except OSError as err:
+        raise SafelandError(f"{partial}: cannot write ({err.strerror or err})") from err
+
+    def on_result(result: dict) -> None:  # type: ignore[type-arg]
+        log.write(json.dumps(result) + "\n")
+        log.flush()
+
+    with log:
+        res = run_campaign(
+            specs,
+            cfg,
+            workers=args.workers,
+            executor=args.executor,
+            ray_address=args.ray_address,
+            progress=not args.no_progress,
+            on_result=on_result,
+        )
     write_json(out, res)
+    partial.unlink(missing_ok=True)
     a = res["aggregate"]
     lat = a["response_latency_s"]
     sys.stdout.write(

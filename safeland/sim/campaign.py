@@ -226,13 +226,16 @@ def _progress(total: int, enabled: bool) -> Any:
 
 
 def _run_local(
-    specs: Sequence[TrialSpec], cfg: dict[str, Any], workers: int, tick: Callable[[], None]
+    specs: Sequence[TrialSpec],
+    cfg: dict[str, Any],
+    workers: int,
+    tick: Callable[[dict[str, Any]], None],
 ) -> list[dict[str, Any]]:
     if workers <= 1:
         out = []
         for s in specs:
             out.append(run_spec(s, cfg))
-            tick()
+            tick(out[-1])
         return out
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -242,15 +245,15 @@ def _run_local(
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init) as ex:
         futs = {ex.submit(run_spec, s, cfg): i for i, s in enumerate(specs)}
         for fut in as_completed(futs):
-            results[futs[fut]] = fut.result()
-            tick()
+            results[futs[fut]] = r = fut.result()
+            tick(r)
     return [r for r in results if r is not None]
 
 
 def _run_ray(
     specs: Sequence[TrialSpec],
     cfg: dict[str, Any],
-    tick: Callable[[], None],
+    tick: Callable[[dict[str, Any]], None],
     *,
     address: str | None,
     workers: int | None,
@@ -279,8 +282,8 @@ def _run_ray(
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
             for r in done:
-                results[index[r]] = ray.get(r)
-                tick()
+                results[index[r]] = res = ray.get(r)
+                tick(res)
         return [r for r in results if r is not None]
     finally:
         if started:
@@ -300,12 +303,14 @@ def run_campaign(
     executor: str = "local",
     ray_address: str | None = None,
     progress: bool = True,
+    on_result: Callable[[dict[str, Any]], None] | None = None,
 ) -> dict[str, Any]:
     """Run the trials; returns `{"aggregate": ..., "trials": [...]}` in spec order.
 
     Args:
         workers: local worker processes (default: CPU count); with Ray, CPUs of a local cluster.
         executor: "local" or "ray" (starts a local Ray, or joins `ray_address` / RAY_ADDRESS).
+        on_result: called with each trial's result as it completes (e.g. to append to a log).
     """
     spec_list = list(specs)
     cfg = _config_dict(config or SafelandConfig())
@@ -316,16 +321,20 @@ def run_campaign(
         raise InvalidInputError(f"--workers: must be >= 1, got {n_workers}")
     t0 = time.perf_counter()
     bar = _progress(len(spec_list), progress)
+
+    def tick(result: dict[str, Any]) -> None:
+        bar.update(1)
+        if on_result is not None:
+            on_result(result)
+
     try:
         if executor == "local":
-            trials = _run_local(
-                spec_list, cfg, min(n_workers, len(spec_list)), lambda: bar.update(1)
-            )
+            trials = _run_local(spec_list, cfg, min(n_workers, len(spec_list)), tick)
         else:
             trials = _run_ray(
                 spec_list,
                 cfg,
-                lambda: bar.update(1),
+                tick,
                 address=ray_address or os.environ.get("RAY_ADDRESS"),
                 workers=workers,
             )
