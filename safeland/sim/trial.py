@@ -459,6 +459,8 @@ class ClosedLoop:
         self._next_frame_ns = 0
         self.frames = 0
         self.last: Decision | None = None
+        #: touched down or out of time (a plain attribute: `webui`'s Loop protocol declares it)
+        self.done = False
         self.outcome: str | None = None
         self.result: TrialResult | None = None
         self._landed_ns: int | None = None
@@ -474,10 +476,6 @@ class ClosedLoop:
         """Simulated time, seconds."""
         return self.t_ns / _NS
 
-    @property
-    def done(self) -> bool:
-        """Touched down or out of time."""
-        return self.outcome is not None
 
     def submit(self, cmd: OperatorCommand) -> None:
         """An operator command for the tree (enters through its queue)."""
@@ -653,6 +651,7 @@ class ClosedLoop:
         fns = mon.false_negatives
         n = max(self.frames, 1)
         self.outcome = outcome
+        self.done = True
         self.result = TrialResult(
             seed=self.seed,
             scene=self.scene,
