@@ -140,7 +140,12 @@ def run_eval(args: argparse.Namespace) -> int:
     print(
         f"{res['images']} images, backend {seg.name}: mIoU {res['miou']:.2f}, "
         f"pixel accuracy {res['pixel_accuracy']:.2f}, person IoU {res['person_iou']}, "
-        f"person recall {res['person_recall']}"
+        f"person recall {res['person_recall']}, precision {res['person_precision']}"
+    )
+    pi = res["person_instances"]
+    print(
+        f"  people found (any pixel of a labelled person predicted person): "
+        f"{pi['found']}/{pi['people']} ({pi['recall']} %)"
     )
     print(f"  {'class':<12} {'IoU %':>7} {'recall %':>9}")
     for name, iou in res["per_class"].items():

@@ -12,7 +12,7 @@ import numpy.typing as npt
 from ..classes import CLASS_NAMES, NUM_CLASSES, Cls
 from .data import LabelledImage
 
-__all__ = ["ConfusionMatrix", "evaluate_images", "upsample_argmax"]
+__all__ = ["ConfusionMatrix", "PersonInstances", "evaluate_images", "upsample_argmax"]
 
 
 def upsample_argmax(
@@ -74,9 +74,38 @@ class ConfusionMatrix:
             "images": self.images,
             "person_iou": round(float(iou[p]), 2) if present[p] else None,
             "person_recall": round(float(recall[p]), 2) if present[p] else None,
+            "person_precision": round(float(tp[p] / pr[p] * 100.0), 2) if pr[p] > 0 else None,
             "per_class_recall": per_class_recall,
             "scored_pixels": int(gt.sum()),
         }
+
+
+class PersonInstances:
+    """Object-level person recall: a labelled person (a connected blob of person pixels, at least
+    `min_px` pixels) counts as found when any pixel inside it is predicted person. That is what the
+    map's conservative person rule needs: one person cell in the landing zone stops the descent."""
+
+    def __init__(self, *, min_px: int = 16) -> None:
+        self.min_px = min_px
+        self.people = 0
+        self.found = 0
+
+    def add(self, truth: npt.NDArray[np.uint8], pred: npt.NDArray[np.uint8]) -> None:
+        """Add one image's truth and prediction (same shape)."""
+        mask = (truth == Cls.PERSON).astype(np.uint8)
+        n, lab, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        hit = pred == Cls.PERSON
+        for k in range(1, n):
+            if stats[k, cv2.CC_STAT_AREA] < self.min_px:
+                continue
+            self.people += 1
+            if hit[lab == k].any():
+                self.found += 1
+
+    def summary(self) -> dict[str, Any]:
+        """`{"people", "found", "recall"}` (recall in percent, None without people)."""
+        rec = round(100.0 * self.found / self.people, 2) if self.people else None
+        return {"people": self.people, "found": self.found, "recall": rec}
 
 
 def evaluate_images(
@@ -91,18 +120,26 @@ def evaluate_images(
     Returns the summary of all images, with `"sequences": {name: summary}` when `by_sequence`.
     """
     total = ConfusionMatrix()
-    seqs: dict[str, ConfusionMatrix] = {}
+    people = PersonInstances()
+    seqs: dict[str, tuple[ConfusionMatrix, PersonInstances]] = {}
     for item in images:
         probs = probs_of(item.image)
         H, W = item.labels.shape
         pred = upsample_argmax(probs, W, H)
         total.add(item.labels, pred)
+        people.add(item.labels, pred)
         if by_sequence:
             seq = item.name.split("/")[0]
-            seqs.setdefault(seq, ConfusionMatrix()).add(item.labels, pred)
+            cm, pi = seqs.setdefault(seq, (ConfusionMatrix(), PersonInstances()))
+            cm.add(item.labels, pred)
+            pi.add(item.labels, pred)
         if progress is not None:
             progress.update(1)
     out = total.summary()
+    out["person_instances"] = people.summary()
     if by_sequence:
-        out["sequences"] = {k: v.summary() for k, v in sorted(seqs.items())}
+        out["sequences"] = {
+            k: {**cm.summary(), "person_instances": pi.summary()}
+            for k, (cm, pi) in sorted(seqs.items())
+        }
     return out

@@ -137,3 +137,18 @@ def test_train_segmenter_resumes(
     rec2 = json.loads((out / "train_record.json").read_text())
     assert rec2["steps"] > steps
     assert main(["eval-segmenter", str(data), "--model", str(out / "model")]) == 0
+
+
+def test_person_instances_count_blobs_found() -> None:
+    from safeland.segmentation.evaluate import PersonInstances
+
+    t = np.zeros((40, 40), np.uint8)
+    t[2:8, 2:8] = Cls.PERSON  # found by one pixel
+    t[20:26, 20:26] = Cls.PERSON  # missed
+    t[35:37, 35:37] = Cls.PERSON  # 4 px: below min_px, not counted
+    p = np.zeros_like(t)
+    p[5, 5] = Cls.PERSON
+    p[30, 30] = Cls.PERSON  # a false positive elsewhere does not find anyone
+    pi = PersonInstances(min_px=16)
+    pi.add(t, p)
+    assert pi.summary() == {"people": 2, "found": 1, "recall": 50.0}
