@@ -78,6 +78,10 @@ class FlightState:
     last_frame_ns: int | None = None
     watchdog: str = ""
     heading_rad: float | None = None
+    #: search pattern: a square spiral (legs 20, 20, 40, 40, ... m) from where the search began
+    leg_start_xy: tuple[float, float] | None = None
+    leg_m: float = 20.0
+    legs: int = 0
 
 
 @dataclass(slots=True)
@@ -721,6 +725,19 @@ class LandingTree:
             if best is not None:
                 self._select(best, "view", "spot_selected", "best spot in view")
                 return self._approach_command()
+            hist = self._best_in_history()
+            if hist is not None and len(tk.inp.history) > 0 and st.legs > 0:
+                self._select(hist, "history", "spot_selected", "spot from the landing history")
+                return self._approach_command()
+        # a square spiral, so a long search stays around where it began
+        if st.leg_start_xy is None:
+            st.leg_start_xy = (xyz[0], xyz[1])
+        if math.hypot(xyz[0] - st.leg_start_xy[0], xyz[1] - st.leg_start_xy[1]) >= st.leg_m:
+            st.heading_rad = (st.heading_rad or 0.0) + math.pi / 2
+            st.leg_start_xy = (xyz[0], xyz[1])
+            st.legs += 1
+            if st.legs % 2 == 0:
+                st.leg_m += 20.0
         heading = st.heading_rad or 0.0
         lead = self.bcfg.search_speed_m_s * 1.0  # a carrot one second ahead
         self._setpoint(

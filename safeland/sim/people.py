@@ -42,6 +42,7 @@ class Person:
     start_s: float = 0.0
     stays: bool = False
     zone_xy: tuple[float, float] | None = None
+    tried_zone: tuple[float, float] | None = None
     intrusions: int = 0
     walk_speed_m_s: float = 1.0
     log: list[str] = field(default_factory=list)
@@ -159,7 +160,8 @@ class Crowd:
         if p.mode == "scheduled" and zone != p.zone_xy:
             p.mode, p.zone_xy = "waiting", None  # the drone went elsewhere: reschedule
         if p.mode == "waiting":
-            if descending and zone is not None:
+            if descending and zone is not None and zone != p.tried_zone:
+                p.tried_zone = zone  # one try per descent: no late re-draws near the ground
                 self._schedule(p, t_s, zone, agl_m, descent_m_s)
             if p.mode == "waiting":
                 self._wander(p, dt, t_s)
