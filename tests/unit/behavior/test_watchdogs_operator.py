@@ -206,3 +206,20 @@ def test_trees_share_no_state() -> None:
     a.tree.close()
     assert key not in py_trees.blackboard.Blackboard.storage
     assert b.tree.namespace + "/state" in py_trees.blackboard.Blackboard.storage
+
+
+def test_search_flies_a_square_spiral_when_nothing_is_in_view() -> None:
+    h = Harness()
+    h.world = field_world([])  # all road: no spot anywhere
+    pos = (0.0, 0.0, 30.0)
+    dirs = []
+    for k in range(40):
+        d = h.frame(0.1 * k, pos)
+        assert d.phase is Phase.SEARCH and d.command.kind is CommandKind.SETPOINT
+        assert d.command.z_m == pytest.approx(30.0)  # searches at its altitude (>= 15 m)
+        dx, dy = d.command.x_m - pos[0], d.command.y_m - pos[1]
+        dirs.append(round(math.degrees(math.atan2(dy, dx))) % 360)
+        pos = (d.command.x_m, d.command.y_m, 30.0)  # the vehicle follows the carrot
+    turns = [b for a, b in zip(dirs, dirs[1:]) if a != b]
+    assert turns[:3] == [90, 180, 270]  # legs of 20, 20, 40 m, turning left
+    assert max(math.hypot(*pos[:2]), 0) < 60.0
