@@ -133,6 +133,9 @@ class OnnxSegmenter(_ModelSegmenter):
         so.inter_op_num_threads = 1
         so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
         so.log_severity_level = 3
+        # no busy-waiting between ops: on a shared CPU (the pipeline, the UI, other processes)
+        # spinning threads cost more than they save (measured: 79 -> 64 ms at load 6, 2 cores)
+        so.add_session_config_entry("session.intra_op.allow_spinning", "0")
         try:
             self.session = ort.InferenceSession(
                 str(p), so, providers=_providers(ort.get_available_providers())

@@ -49,6 +49,42 @@ def _time(fn: Callable[[], Any], repeats: int, warmup: int) -> dict[str, float]:
     }
 
 
+def _bench_backend(
+    name: str,
+    folder: str,
+    sizes: Sequence[tuple[int, int]],
+    repeats: int,
+    warmup: int,
+    threads: int,
+) -> tuple[dict[str, Any], dict[str, list[int]]]:
+    """Time one backend (run in a fresh process, so runtimes' thread pools do not meet)."""
+    from ..config import SegmentationConfig
+    from .factory import make_segmenter
+
+    rng = np.random.default_rng(0)
+    if name == "truth":
+        cfg = SegmentationConfig(backend="truth", threads=threads)
+    elif name in ("onnx", "segformer"):
+        cfg = SegmentationConfig(backend=name, model_path=folder, threads=threads)
+    else:
+        raise SegmentationError(f"bench segmentation: unknown backend {name!r}")
+    seg = make_segmenter(cfg)
+    times: dict[str, Any] = {}
+    input_px: dict[str, list[int]] = {}
+    for w, h in sizes:
+        key = f"{w}x{h}"
+        frame = _frame(w, h, rng)
+
+        def once(s: Any = seg, f: Any = frame) -> Any:
+            return s.segment(f)
+
+        times[key] = _time(once, repeats, warmup)
+        prep: Any = getattr(seg, "prep", None)
+        if prep is not None:
+            input_px[key] = list(prep.input_size(w, h))
+    return times, input_px
+
+
 def bench_segmentation(
     *,
     sizes: Sequence[tuple[int, int]] = ((512, 512), (640, 480)),
@@ -61,42 +97,35 @@ def bench_segmentation(
     """Time `segment(frame)` (preprocessing + network + softmax) per backend and input size.
 
     "onnx" and "segformer" run the shipped model (or the model folder `model`) through onnxruntime
-    and torch; "truth" is the simulator's one-hot downsampling. The 1-minute load average goes
-    with the figures: this machine is shared, so timings are noisy.
+    and torch; "truth" is the simulator's one-hot downsampling. Each backend runs in its own
+    process: in one process, torch after onnxruntime (or the reverse) ran several times slower
+    here. The 1-minute load average goes with the figures: this machine is shared, so timings
+    are noisy.
 
     Returns:
         `{"segmentation": {backend: {"WxH": {"p50_ms", "p90_ms", "cpu_p50_ms", "runs"}}},
         "segmentation_context": {...}}`
     """
-    from ..config import SegmentationConfig
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
     from .backends import shipped_model_dir
-    from .factory import make_segmenter
 
     folder = Path(model) if model else shipped_model_dir()
-    rng = np.random.default_rng(0)
-    frames = {f"{w}x{h}": _frame(w, h, rng) for w, h in sizes}
-    out: dict[str, dict[str, Any]] = {}
-    load_before = os.getloadavg()[0]
-    input_px: dict[str, dict[str, list[int]]] = {}
     for name in backends:
-        if name == "truth":
-            cfg = SegmentationConfig(backend="truth", threads=threads)
-        elif name in ("onnx", "segformer"):
-            cfg = SegmentationConfig(backend=name, model_path=str(folder), threads=threads)
-        else:
+        if name not in ("onnx", "segformer", "truth"):
             raise SegmentationError(f"bench segmentation: unknown backend {name!r}")
-        seg = make_segmenter(cfg)
-        out[name] = {}
-        for key, frame in frames.items():
-
-            def once(s: Any = seg, f: Any = frame) -> Any:
-                return s.segment(f)
-
-            out[name][key] = _time(once, repeats, warmup)
-            prep: Any = getattr(seg, "prep", None)
-            if prep is not None:
-                w, h = prep.input_size(frame.camera.width_px, frame.camera.height_px)
-                input_px.setdefault(name, {})[key] = [w, h]
+    out: dict[str, dict[str, Any]] = {}
+    input_px: dict[str, dict[str, list[int]]] = {}
+    load_before = os.getloadavg()[0]
+    for name in backends:
+        with ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn")) as pool:
+            times, px = pool.submit(
+                _bench_backend, name, str(folder), list(sizes), repeats, warmup, threads
+            ).result()
+        out[name] = times
+        if px:
+            input_px[name] = px
     ctx = {
         "threads": threads,
         "cpu_count": os.cpu_count(),
