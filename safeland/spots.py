@@ -75,6 +75,10 @@ def _clearance_m(mask: npt.NDArray[np.bool_], cell_m: float) -> npt.NDArray[np.f
     padded = np.zeros((mask.shape[0] + 2, mask.shape[1] + 2), dtype=np.uint8)
     padded[1:-1, 1:-1] = mask
     dt = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
+    # The exact distance is the root of an integer; OpenCV's float result differs in its last
+    # bits from process to process (SIMD paths), which flipped ties between cells of the same
+    # segment and made trials irreproducible. Snap to the integer square first.
+    dt = np.sqrt(np.rint(dt * dt))
     out = (dt - 0.5) * np.float32(cell_m)
     np.maximum(out, 0.0, out=out)
     out[~mask] = 0.0

@@ -139,3 +139,25 @@ def test_zone_checks():
     z = check_zone(snap, 0.0, 0.0, **kw)
     assert z.has_dynamic and z.dynamic_class == Cls.PERSON and "person" in z.reason()
     assert not check_zone(snapshot(np.full((400, 400), UNKNOWN)), 500.0, 0.0, **kw).in_map
+
+
+def test_clearance_is_exact_so_ties_and_choices_are_reproducible():
+    # OpenCV's float distance differs in its last bits between processes; clearance is snapped
+    # to the exact root of an integer squared distance, so symmetric cells tie exactly and the
+    # same map always gives the same spot (campaigns must replay bit for bit)
+    from safeland.spots import _clearance_m
+
+    mask = np.zeros((64, 64), bool)
+    mask[10:30, 20:40] = True  # even-sized square: four centre cells tie
+    c = _clearance_m(mask, CELL)
+    d = c[mask] / CELL + 0.5
+    np.testing.assert_array_equal(d * d, np.rint(d * d))
+    centre = c[19:21, 29:31]
+    assert np.unique(centre).size == 1 and centre[0, 0] == c.max()
+    spots = [
+        find_candidates(
+            snapshot(np.where(mask, Cls.GRASS, Cls.ROAD)), safe_classes=SAFE, r_safe_m=1.0
+        )
+        for _ in range(3)
+    ]
+    assert spots[0] == spots[1] == spots[2] and len(spots[0]) == 1
