@@ -668,6 +668,12 @@ class ClosedLoop:
             latencies_s=[
                 round(it.latency_s, 4) for it in mon.intrusions if it.latency_s is not None
             ],
+            latencies_entered_s=[
+                round(it.latency_s, 4)
+                for it in mon.intrusions
+                if it.latency_s is not None and not it.preempted
+            ],
+            preempted_intrusions=sum(1 for it in mon.intrusions if it.preempted),
             intrusions=[it.to_json() for it in mon.intrusions],
             false_negatives=len(fns),
             false_negatives_unobserved=sum(1 for it in mon.missed if it.frames_in_view == 0),

@@ -174,3 +174,16 @@ def test_cli_sim_record(tmp_path: Path) -> None:
     with out.open("rb") as f:
         topics = {c.topic for c in make_reader(f).get_summary().channels.values()}
     assert {"/sim/semantic", "/sim/people", "/safeland/state"} <= topics
+
+
+def test_trial_result_counts_are_consistent() -> None:
+    from safeland.sim.trial import run_trial
+
+    r = run_trial(FAST, seed=11, scene="urban", people=4, altitude_m=20.0)
+    intr = r.intrusions
+    assert r.preempted_intrusions == sum(1 for it in intr if it["preempted"])
+    assert len(r.latencies_s) == sum(1 for it in intr if it["latency_s"] is not None)
+    assert len(r.latencies_entered_s) == sum(
+        1 for it in intr if it["latency_s"] is not None and not it["preempted"]
+    )
+    assert r.late_intrusions == sum(1 for it in intr if it["late"])
