@@ -150,6 +150,7 @@ class TruthMonitor:
         #: (spot, intervention kind, time, people within r_safe + 1.5 m then, people seen in)
         self._left: list[tuple[tuple[float, float], str, float, set[int], set[int]]] = []
         self.watch_s = 10.0
+        self._in_view = np.zeros(0, dtype=bool)
 
     def _inside(
         self, people_xy: np.ndarray, spot: tuple[float, float], margin: float = 0.0
@@ -180,6 +181,7 @@ class TruthMonitor:
         inside = self._inside(people_xy, spot)
         for i, ins in enumerate(inside):
             if ins and i not in self._open:
+                seen = bool(i < self._in_view.size and self._in_view[i])
                 it = _Intrusion(
                     person=i,
                     spot_xy=spot,
@@ -188,6 +190,7 @@ class TruthMonitor:
                     agl_m=agl_m,
                     late=committed,
                     covered=decision.phase is Phase.PAUSED,
+                    t_observed_s=t_s if seen else None,
                 )
                 self._open[i] = it
                 self.intrusions.append(it)
@@ -223,7 +226,11 @@ class TruthMonitor:
         self._left = keep
 
     def on_frame(self, t_s: float, people_in_view: np.ndarray) -> None:
-        """Count the frames in which each open intrusion's person was in the camera's view."""
+        """Count the frames in which each open intrusion's person was in the camera's view.
+
+        A person in view on the last frame before entering is observable from the entry on.
+        """
+        self._in_view = np.asarray(people_in_view, dtype=bool)
         for i, it in self._open.items():
             if i < people_in_view.size and people_in_view[i]:
                 it.frames_in_view += 1
@@ -475,7 +482,6 @@ class ClosedLoop:
     def t_s(self) -> float:
         """Simulated time, seconds."""
         return self.t_ns / _NS
-
 
     def submit(self, cmd: OperatorCommand) -> None:
         """An operator command for the tree (enters through its queue)."""
