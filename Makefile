@@ -12,7 +12,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q --upgrade pip
 	@# the CPU build of torch on this platform, before the project (else pip takes a CUDA build)
 	$(PY) -m pip install -q torch==2.13.0 || $(PY) -m pip install -q 'torch>=2.4'
-	$(PY) -m pip install -q -e '.[dev]'
+	$(PY) -m pip install -q -e '.[dev,ray]'
 	@# MAVProxy (third-party router in the MAVLink tests) without its own requirements: they pull
 	@# opencv-python, which clashes with opencv-python-headless; the router needs only pyserial
 	$(PY) -m pip install -q --no-deps 'mavproxy>=1.8.70' 'pyserial>=3.5'

@@ -136,12 +136,15 @@ def test_second_gcs_on_the_link_is_not_the_vehicle_and_its_acks_are_not_ours() -
                     )
                 )
                 conn = lk_ref[0]._conn if lk_ref else None
-                ours = conn.port.getsockname()[1] if conn is not None else 0
-                if ours:  # its heartbeats also reach our socket, as on a shared radio link
-                    other.port.sendto(
-                        mav2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(other.mav),
-                        ("127.0.0.1", ours),
-                    )
+                try:
+                    ours = conn.port.getsockname()[1] if conn is not None else 0
+                    if ours:  # its heartbeats also reach our socket, as on a shared radio link
+                        other.port.sendto(
+                            mav2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(other.mav),
+                            ("127.0.0.1", ours),
+                        )
+                except OSError:  # our link closed at the end of the test
+                    break
                 n += 1
                 time.sleep(0.05)
                 while other.recv_msg() is not None:
@@ -166,7 +169,8 @@ def test_second_gcs_on_the_link_is_not_the_vehicle_and_its_acks_are_not_ours() -
                 )
                 rec = [a for a in lk.state().last_acks if a.label == "offboard-probe"][0]
                 assert rec.result_name == "TEMPORARILY_REJECTED"
-                assert lk.state().foreign > 0
+                # the other GCS's heartbeats reach our socket every 50 ms: wait, do not race
+                assert wait_for(lambda: lk.state().foreign > 0, 4.0)
                 assert lk.state().autopilot == "px4"
         finally:
             stop.set()
