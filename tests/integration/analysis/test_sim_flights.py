@@ -151,5 +151,10 @@ def test_noisy_segmenter_false_positives_agree_with_the_truth_monitor(tmp_path: 
     theirs = sorted(
         round(iv["t_s"], 2) for iv in res.interventions if iv["cause"] == "false_positive"
     )
-    assert ours == theirs
+    # the recording has no terrain truth: a person-triggered abort with nobody there is a false
+    # positive to the report even when the simulator's monitor, which knows the terrain, finds
+    # unsafe ground in that zone and calls the abort justified ("ground"); nothing else may differ
+    ground = {round(iv["t_s"], 2) for iv in res.interventions if iv["cause"] == "ground"}
+    assert theirs and set(theirs) <= set(ours)
+    assert set(ours) - set(theirs) <= ground
     assert all(f.duration_s > 0 for f in m.false_positives)
