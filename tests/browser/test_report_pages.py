@@ -6,45 +6,17 @@ Screenshots go to artifacts/ (ignored by git) for a person to look at.
 from __future__ import annotations
 
 import json
-import os
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 
 from safeland.cli import main
-from tests.conftest import REPO, need
+from tests.conftest import REPO
 
-CHROMIUM = os.environ.get("SAFELAND_CHROMIUM", "/usr/bin/chromium")
-ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 ARTIFACTS = REPO / "artifacts"
 
 pytestmark = pytest.mark.browser
-
-
-@pytest.fixture(scope="module")
-def chromium() -> Iterator[Any]:
-    need(Path(CHROMIUM).exists(), f"chromium not found at {CHROMIUM}")
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError:
-        need(False, "playwright is not installed")
-        raise
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-        try:
-            yield b
-        finally:
-            b.close()
 
 
 def _open_offline(browser: Any, html: Path, shot: str) -> dict[str, Any]:
@@ -85,7 +57,7 @@ def _open_offline(browser: Any, html: Path, shot: str) -> dict[str, Any]:
 
 
 def test_flight_report_page(
-    chromium: Any, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    browser: Any, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     flight = REPO / "replays" / "pause_resume.mcap"  # a sample replay: a pause and a resume
     assert flight.exists(), "sample replay missing (python replays/make_replays.py)"
@@ -93,7 +65,7 @@ def test_flight_report_page(
     assert main(["report", str(flight), "--out", str(html), "--json", str(js)]) == 0
     capsys.readouterr()
     m = json.loads(js.read_text())
-    info = _open_offline(chromium, html, "report_flight.png")
+    info = _open_offline(browser, html, "report_flight.png")
     assert info["outside"] == [] and info["errors"] == []
     assert len(info["images"]) >= 3
     assert all(c and w == 280 and h == 280 for c, w, h in info["images"])
@@ -109,7 +81,7 @@ def test_flight_report_page(
 
 
 def test_campaign_report_page(
-    chromium: Any, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    browser: Any, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     trials = [
         {
@@ -131,7 +103,7 @@ def test_campaign_report_page(
     html = tmp_path / "campaign.html"
     assert main(["report", str(rp), "--out", str(html)]) == 0
     capsys.readouterr()
-    info = _open_offline(chromium, html, "report_campaign.png")
+    info = _open_offline(browser, html, "report_campaign.png")
     assert info["outside"] == [] and info["errors"] == []
     assert len(info["svgs"]) >= 5
     assert "Beside the paper" in info["h2"]
