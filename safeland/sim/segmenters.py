@@ -1,10 +1,9 @@
 """Simulator segmenters: fast truth, and a noisy truth model that exercises the Bayesian filter.
 
-`SimTruthSegmenter` gives exactly what `safeland.segmentation.truth.TruthSegmenter` gives (class
-fractions over f x f blocks, a dynamic class wins its block) with a cached block index, so the
-campaign is not segmentation-bound. `NoisySegmenter` adds what a real network gets wrong: soft
-scores, blurred class boundaries, blobs confused with a similar class, false person blobs and
-missed people, at the rates of `SimConfig`.
+`SimTruthSegmenter` is the core `TruthSegmenter` (class fractions over f x f blocks, a dynamic
+class wins its block), compiled, so the campaign is not segmentation-bound. `NoisySegmenter`
+adds what a real network gets wrong: soft scores, blurred class boundaries, blobs confused with a
+similar class, false person blobs and missed people, at the rates of `SimConfig`.
 """
 
 from __future__ import annotations
@@ -16,10 +15,11 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from ..classes import DYNAMIC_CLASSES, NUM_CLASSES, Cls
+from ..classes import NUM_CLASSES, Cls
 from ..config import SimConfig
 from ..errors import SegmentationError
 from ..segmentation.base import Segmentation
+from ..segmentation.truth import TruthSegmenter, one_hot_downsample
 
 if TYPE_CHECKING:
     from ..pipeline import Frame
@@ -83,41 +83,16 @@ def block_fractions(
         if conservative_dynamic:
             raise SegmentationError("block_fractions: the conservative rule needs layout 'chw'")
         return hwc
-    offset = np.arange(256, dtype=np.int64) * (h * w)
-    offset[NUM_CLASSES:] = NUM_CLASSES * h * w  # invalid ids land in one spill bin
-    key = offset[ids]
-    key += _block_index(H, W, factor)
-    counts = np.bincount(key.ravel(), minlength=(NUM_CLASSES + 1) * h * w)
-    probs = counts[: NUM_CLASSES * h * w].reshape(NUM_CLASSES, h, w).astype(np.float32)
-    probs *= np.float32(1.0 / (factor * factor))
-    if conservative_dynamic:
-        for c in reversed(DYNAMIC_CLASSES):  # person (first in the set) wins, applied last
-            hit = probs[c] > 0
-            if hit.any():
-                probs[:, hit] = 0.0
-                probs[c, hit] = 1.0
-    return probs
+    # class-major fractions are the core truth segmenter's (compiled) job
+    return one_hot_downsample(ids, factor, conservative_dynamic=conservative_dynamic)
 
 
-class SimTruthSegmenter:
-    """Perfect segmentation from `frame.truth_classes` at 1/`downsample`.
-
-    The same output as `TruthSegmenter`, about three times faster (cached block index).
-    """
-
-    name = "truth"
+class SimTruthSegmenter(TruthSegmenter):
+    """Perfect segmentation from `frame.truth_classes` at 1/`downsample`: the core
+    `TruthSegmenter` (compiled block fractions), kept under the simulator's name."""
 
     def __init__(self, *, downsample: int = 4) -> None:
-        if downsample < 1:
-            raise SegmentationError("truth: downsample must be >= 1")
-        self.downsample = downsample
-
-    def segment(self, frame: Frame) -> Segmentation:
-        """One-hot class fractions of the truth image."""
-        if frame.truth_classes is None:
-            raise SegmentationError("truth: this frame carries no ground-truth segmentation")
-        probs = block_fractions(frame.truth_classes, self.downsample)
-        return Segmentation(probs, frame.camera.resized(probs.shape[2], probs.shape[1]))
+        super().__init__(downsample=downsample)
 
 
 class NoisySegmenter:
