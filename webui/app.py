@@ -22,6 +22,7 @@ from .operator_cmds import Abort, ClearOverride, Pause, Resume, SelectSpot
 from .panels import Panels
 from .scene import SceneLayers
 from .session import DemoSettings, NewLanding, OperatorRequest, SnapshotSource, UnlockEvent
+from .snapshot import Snapshot
 
 __all__ = ["GroundStation", "check_bind_host", "is_loopback"]
 
@@ -299,32 +300,27 @@ class GroundStation:
         last_seq = -1
         last_heavy = 0.0
         last_draw = 0.0
+        settled = True  # the last snapshot drawn has had its heavy panels drawn too
         while not self._stop.is_set():
-            snap = self.source.wait_new(last_seq, 0.25)
-            if snap is None or snap.seq == last_seq:
+            snap = self.source.wait_new(last_seq, 0.1)
+            if snap is None:
                 continue
             now = time.perf_counter()
+            if snap.seq == last_seq:
+                # no new snapshot (a paused replay, a flight over): finish the last one
+                if not settled and now - last_heavy >= 0.2:
+                    self._draw(snap, heavy=True, force_camera=True)
+                    last_heavy = now
+                    settled = True
+                continue
             if now - last_draw < self.min_draw_period_s:
                 self._stop.wait(self.min_draw_period_s - (now - last_draw))
                 continue
             heavy = now - last_heavy >= 0.2
             if heavy:
                 last_heavy = now
-            t0 = time.perf_counter()
-            try:
-                with self.server.atomic():
-                    self.layers.draw(snap, heavy=heavy)
-                    self.panels.draw(
-                        snap, heavy=heavy, draw_hz=self._draw_hz, clients=len(self._clients)
-                    )
-                    if self.extra is not None and hasattr(self.extra, "draw"):
-                        self.extra.draw(snap)
-            except Exception as err:  # the UI never takes the flight loop down with it
-                print(f"safeland: draw error: {err!r}")
-            dt = time.perf_counter() - t0
-            self.draw_wall_s.append(dt)
-            if len(self.draw_wall_s) > 2000:
-                del self.draw_wall_s[:1000]
+            settled = heavy
+            self._draw(snap, heavy=heavy, force_camera=False)
             if last_draw:
                 period = now - last_draw
                 self._draw_hz = (
@@ -335,3 +331,24 @@ class GroundStation:
             last_draw = now
             last_seq = snap.seq
             self.draw_count += 1
+
+    def _draw(self, snap: Snapshot, *, heavy: bool, force_camera: bool) -> None:
+        """One atomic update of every layer and panel (the browser applies it as one batch)."""
+        t0 = time.perf_counter()
+        try:
+            with self.server.atomic():
+                self.layers.draw(snap, heavy=heavy)
+                self.panels.draw(
+                    snap,
+                    heavy=heavy,
+                    draw_hz=self._draw_hz,
+                    clients=len(self._clients),
+                    force_camera=force_camera,
+                )
+                if self.extra is not None and hasattr(self.extra, "draw"):
+                    self.extra.draw(snap)
+        except Exception as err:  # the UI never takes the flight loop down with it
+            print(f"safeland: draw error: {err!r}")
+        self.draw_wall_s.append(time.perf_counter() - t0)
+        if len(self.draw_wall_s) > 2000:
+            del self.draw_wall_s[:1000]

@@ -18,7 +18,14 @@ from .gate import OperatorGate, generate_pin
 from .recording import recorder_factory
 from .session import DemoSettings, Loop, Session
 
-__all__ = ["DemoApp", "build_demo", "demo_choices", "loop_factory", "serve_forever"]
+__all__ = [
+    "DemoApp",
+    "build_demo",
+    "camera_every",
+    "demo_choices",
+    "loop_factory",
+    "serve_forever",
+]
 
 
 def demo_choices() -> dict[str, tuple[str, ...]]:
@@ -74,6 +81,18 @@ def loop_factory(
     return make
 
 
+#: segmenters that read the simulator's truth classes, not the camera image
+TRUTH_SEGMENTERS = ("truth", "noisy")
+
+
+def camera_every(settings: DemoSettings, perception_hz: float, *, camera_hz: float = 5.0) -> int:
+    """Render the simulated camera on every n-th frame: at the camera panel's rate when only
+    the panel shows the image (a truth-based segmenter), else every frame (the model)."""
+    if settings.segmenter not in TRUTH_SEGMENTERS:
+        return 1
+    return max(1, int(round(perception_hz / camera_hz)))
+
+
 @dataclass
 class DemoApp:
     """A running demo: the session thread and the page."""
@@ -122,6 +141,7 @@ def build_demo(
         perception_hz=perception_hz,
         recorder_factory=None if record is None else recorder_factory(record),
         mode="demo",
+        camera_every=lambda s: camera_every(s, perception_hz),
     )
     session.start()  # opens the first recording: a bad --record fails before the page exists
     try:

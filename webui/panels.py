@@ -6,6 +6,7 @@ handles only when their content changed (each update costs bandwidth for every c
 from __future__ import annotations
 
 import html
+import math
 import time
 from collections.abc import Callable
 from typing import Any
@@ -183,7 +184,12 @@ class Panels:
     """The right-hand panels (server-scoped, shared by every browser)."""
 
     def __init__(
-        self, server: viser.ViserServer, *, title: str, top: Callable[[], None] | None = None
+        self,
+        server: viser.ViserServer,
+        *,
+        title: str,
+        top: Callable[[], None] | None = None,
+        camera_hz: float = 5.0,
     ) -> None:
         gui = server.gui
         self.server = server
@@ -222,9 +228,22 @@ class Panels:
         self._frame_t: list[float] = []
         self._frame_ms: list[float] = []
         self._lat_n = -1
+        #: the camera panel's rate: a new overlay at most this often (JPEG, ~25 kB each)
+        self.camera_hz = camera_hz
+        self._camera_t = -math.inf
+        self._rgb_t = -math.inf
 
-    def draw(self, s: Snapshot, *, heavy: bool, draw_hz: float, clients: int) -> None:
-        """Fast panels every snapshot; plots, timings and the camera when `heavy`."""
+    def draw(
+        self,
+        s: Snapshot,
+        *,
+        heavy: bool,
+        draw_hz: float,
+        clients: int,
+        force_camera: bool = False,
+    ) -> None:
+        """Fast panels every snapshot; the camera at `camera_hz`; plots and timings when
+        `heavy`. `force_camera`: draw this snapshot's camera now (the last frame of a pause)."""
         self.status.set(status_html(s))
         self.events.set(events_html(s))
         self.interventions.set(interventions_html(s))
@@ -235,11 +254,9 @@ class Panels:
             if len(self._frame_t) > 300:
                 del self._frame_t[:-300]
                 del self._frame_ms[:-300]
+        self._draw_camera(s, force=force_camera)
         if not heavy:
             return
-        img = camera_overlay(s.image_rgb, s.seg_classes)
-        if img is not None:
-            self.camera.image = img
         self.timings.set(timings_html(s, draw_hz, clients))
         if len(s.latencies_ms) != self._lat_n:
             self._lat_n = len(s.latencies_ms)
@@ -253,6 +270,22 @@ class Panels:
                 np.asarray(self._frame_t, dtype=np.float64),
                 np.asarray(self._frame_ms, dtype=np.float64),
             )
+
+    def _draw_camera(self, s: Snapshot, *, force: bool = False) -> None:
+        """The overlay of the newest camera image, at most `camera_hz`. A snapshot without an
+        image (the demo renders the camera only as often as this panel shows it) keeps the last
+        overlay; with no image for a second the segmentation alone is shown."""
+        now = time.monotonic()
+        if s.image_rgb is not None:
+            self._rgb_t = now
+        elif s.seg_classes is None or now - self._rgb_t < 1.0:
+            return
+        if not force and now - self._camera_t < 0.75 / self.camera_hz:  # a late one not skipped
+            return
+        img = camera_overlay(s.image_rgb, s.seg_classes)
+        if img is not None:
+            self.camera.image = img
+            self._camera_t = now
 
     def reset_series(self) -> None:
         """Forget the per-frame series (new landing, seek)."""

@@ -32,9 +32,16 @@ _RING_WIDTH_M = {"selected": 0.35, "candidates": 0.18, "history": 0.12, "rejecte
 _MAX_LABELS = 12
 
 
+#: class id -> RGBA packed in one uint32 (a one-gather lookup, ~4x faster than an RGBA gather)
+_LUT_RGBA32 = np.ascontiguousarray(colorize(np.arange(256, dtype=np.uint8), alpha=255)).view(
+    np.uint32
+)[:, 0]
+
+
 def map_rgba(classes: npt.NDArray[np.uint8]) -> npt.NDArray[np.uint8]:
     """Exact class colours, UNKNOWN transparent, rows flipped so north is the image top."""
-    return np.ascontiguousarray(colorize(classes, alpha=255)[::-1])
+    ids = np.asarray(classes, dtype=np.uint8)[::-1]
+    return np.ascontiguousarray(_LUT_RGBA32[ids]).view(np.uint8).reshape(*ids.shape, 4)
 
 
 def ring_segments(
@@ -64,6 +71,10 @@ class SceneLayers:
         self.server = server
         sc = server.scene
         sc.set_up_direction("+z")
+        # Nothing here needs shadows (the map is unlit and flat). viser's default light casts them
+        # with three cascades: three extra shadow passes per frame and a PCF lookup per grid pixel,
+        # which a software-rendering browser pays for on every frame of a 10 Hz stream.
+        sc.configure_default_lights(enabled=True, cast_shadow=False)
         self.grid = sc.add_grid(
             "/ground_grid",
             width=200.0,
@@ -71,9 +82,11 @@ class SceneLayers:
             cell_size=5.0,
             plane="xy",
             position=(0.0, 0.0, -0.05),
+            shadow_opacity=0.0,
         )
         self.map: viser.ImageHandle | None = None
         self._map_shape: tuple[int, int] | None = None
+        self._map_classes: npt.NDArray[np.uint8] | None = None
         self.rings: dict[str, Any] = {}
         self._ring_key: dict[str, Any] = {}
         self.labels: list[viser.LabelHandle] = []
@@ -112,8 +125,8 @@ class SceneLayers:
         n_rows, n_cols = s.map_classes.shape
         w, h = n_cols * s.map_cell_m, n_rows * s.map_cell_m
         pos = (s.map_origin_xy_m[0] + w / 2, s.map_origin_xy_m[1] + h / 2, s.z_ground_m + 0.02)
-        rgba = map_rgba(s.map_classes)
         if self.map is None or self._map_shape != (n_rows, n_cols):
+            rgba = map_rgba(s.map_classes)
             if self.map is not None:
                 self.map.remove()
             self.map = self.server.scene.add_image(
@@ -127,9 +140,10 @@ class SceneLayers:
                 receive_shadow=False,
             )
             self._map_shape = (n_rows, n_cols)
-        else:
-            self.map.image = rgba
-            self.map.position = pos
+        elif self._map_classes is None or not np.array_equal(self._map_classes, s.map_classes):
+            self.map.image = map_rgba(s.map_classes)  # PNG-encoded here, sent only when changed
+        self._map_classes = s.map_classes
+        self.map.position = pos
         self.grid.position = (pos[0], pos[1], s.z_ground_m - 0.05)
 
     def _draw_spots(self, s: Snapshot) -> None:

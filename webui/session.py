@@ -267,6 +267,10 @@ class Session:
         record_ticks: write every tick to the recorder; False when the loop records its own
             frames (live) and the session adds operator commands and refusals only, leaving the
             recorder to its owner to close.
+        camera_every: for loops with a `render_bgr` switch (the simulator): given a landing's
+            settings, render the camera image on every n-th frame only (1: every frame). The
+            demo uses it when nothing but the camera panel looks at the image (no recording, a
+            truth-based segmenter); whatever records or segments the image gets every frame.
     """
 
     def __init__(
@@ -283,6 +287,7 @@ class Session:
         record_ticks: bool = True,
         log_size: int = 200,
         trajectory_size: int = 600,
+        camera_every: Callable[[DemoSettings], int] | None = None,
     ) -> None:
         if not (math.isfinite(perception_hz) and perception_hz > 0):
             raise ValueError("perception_hz must be positive")
@@ -319,6 +324,8 @@ class Session:
         #: wall-clock duration of each loop step, seconds (for the pipeline-rate figure)
         self.step_wall_s: deque[float] = deque(maxlen=2000)
         self.step_times: deque[float] = deque(maxlen=2000)
+        self._camera_every = camera_every
+        self._landing_frames = 0
 
     # -- lifecycle ----------------------------------------------------------------------------
     def _open_recorder(self) -> None:
@@ -457,6 +464,7 @@ class Session:
             self._open_recorder()
         except SafelandError as err:
             self._log_line("error", f"recorder: {err}")
+        self._landing_frames = 0
         self._traj.clear()
         self._interventions.clear()
         self._clock = _IntrusionClock(self.config.spots.r_safe_m)
@@ -478,6 +486,7 @@ class Session:
                 self._handle(req)
             loop = self._loop
             if loop is not None and not loop.done and self._error is None:
+                self._pace_camera(loop)
                 t0 = time.perf_counter()
                 try:
                     tick = loop.step()
@@ -486,6 +495,7 @@ class Session:
                     self._log_line("error", f"loop stopped: {err}")
                 else:
                     if tick is not None:  # a live source may have nothing new this period
+                        self._landing_frames += 1
                         self.step_wall_s.append(time.perf_counter() - t0)
                         self.step_times.append(time.monotonic())
                         self._record_tick(tick)
@@ -500,6 +510,13 @@ class Session:
                 next_t = time.monotonic()
                 delay = 0.0
             self._stop.wait(max(0.0, delay))
+
+    def _pace_camera(self, loop: Loop) -> None:
+        """Switch the simulator's RGB render for the next frame (see `camera_every`)."""
+        if self._camera_every is None or not hasattr(loop, "render_bgr"):
+            return
+        every = 1 if self.recorder is not None else max(1, int(self._camera_every(self.settings)))
+        loop.render_bgr = self._landing_frames % every == 0  # type: ignore[attr-defined]
 
     def _new_live_events(self, live: list[Any] | deque[Any]) -> list[dict[str, Any]]:
         """Records appended since the last call (by identity: a bounded deque drops old ones)."""
