@@ -6,8 +6,10 @@ bandwidth per client, and the pipeline rate with and without browsers connected.
 How: a demo runs in this process. Each snapshot carries `wall_ns` (time.time_ns() when the
 pipeline finished the frame); the page shows it in `#sl-stamp`, drawn in the same atomic viser
 update as the map image. In each headless chromium page a MutationObserver notes Date.now() when
-the stamp changes (same machine clock), so latency = arrival - wall_ns. Bandwidth: the bytes
-the server sent on each page's websocket (Linux `ss -ti`, bytes acknowledged). The pipeline rate
+the stamp changes (same machine clock), so latency = arrival - wall_ns; it also notes when the
+page has decoded each new map PNG into its texture (`map_decoded_ms_*`: what the 3D view shows
+on its next frame). Bandwidth: the bytes the server sent on each page's websocket (Linux
+`ss -ti`, bytes acknowledged). The pipeline rate
 is the session's frames per second of wall-clock time: with no browser, with N stalled websocket
 clients that never read, and with N browsers connected.
 """
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import threading
 import time
@@ -50,6 +53,33 @@ _OBSERVER_JS = """() => {
   };
   new MutationObserver(note).observe(document.body, {subtree: true, childList: true});
   note();
+  // The map itself: viser decodes the map PNG (the only PNG on the page) from a blob URL into
+  // a texture. Note when each decode finishes, tagged with the stamp shown when the URL was made.
+  window.__slmap = [];
+  const tags = new Map();
+  const createURL = URL.createObjectURL.bind(URL);
+  URL.createObjectURL = (obj) => {
+    const url = createURL(obj);
+    const e = document.getElementById('sl-stamp');
+    if (obj && obj.type === 'image/png' && e) {
+      tags.set(url, [Number(e.dataset.seq), Number(e.dataset.wallNs)]);
+    }
+    return url;
+  };
+  const src = Object.getOwnPropertyDescriptor(HTMLImageElement.prototype, 'src');
+  Object.defineProperty(HTMLImageElement.prototype, 'src', {
+    configurable: true,
+    get() { return src.get.call(this); },
+    set(v) {
+      const tag = tags.get(v);
+      if (tag) {
+        tags.delete(v);
+        this.addEventListener('load', () => window.__slmap.push([Date.now(), tag[0], tag[1]]),
+                              {once: true});
+      }
+      src.set.call(this, v);
+    },
+  });
 }"""
 
 
@@ -139,6 +169,7 @@ def measure(
     """Run the demo, connect `browsers` pages for `seconds`, return the figures."""
     from playwright.sync_api import sync_playwright
 
+    load_start = os.getloadavg()
     app = build_demo(port=0, pin="", settings=settings)
     restarts = [0]
     watching = threading.Event()
@@ -183,7 +214,7 @@ def measure(
                 pages.append(page)
             time.sleep(2.0)
             for page in pages:
-                page.evaluate("() => { window.__sl = []; }")
+                page.evaluate("() => { window.__sl = []; window.__slmap = []; }")
             tcp0 = _tcp_bytes_sent(app.station.port)
             w0 = time.time()
             t2 = time.monotonic()
@@ -198,6 +229,8 @@ def measure(
             for page in pages:
                 rows = page.evaluate("() => window.__sl")
                 lat = [arr - wall / 1e6 for arr, _seq, wall in rows]
+                maps = page.evaluate("() => window.__slmap")
+                map_lat = [arr - wall / 1e6 for arr, _seq, wall in maps]
                 clients.append(
                     {
                         "updates": len(rows),
@@ -205,6 +238,15 @@ def measure(
                         "latency_ms_p50": float(np.percentile(lat, 50)) if lat else None,
                         "latency_ms_p95": float(np.percentile(lat, 95)) if lat else None,
                         "latency_ms_max": float(max(lat)) if lat else None,
+                        # the new map PNG decoded into its texture (drawn on the next frame);
+                        # the map changes on most frames, not all, so fewer samples than updates
+                        "map_decoded": len(maps),
+                        "map_decoded_ms_p50": float(np.percentile(map_lat, 50))
+                        if map_lat
+                        else None,
+                        "map_decoded_ms_p95": float(np.percentile(map_lat, 95))
+                        if map_lat
+                        else None,
                         "mbit_s": None,
                     }
                 )
@@ -235,6 +277,8 @@ def measure(
         "draw_ms_median": draw_ms,
         "new_landings": restarts[0],
         "clients": clients,
+        "loadavg_start": list(load_start),
+        "loadavg_end": list(os.getloadavg()),
     }
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from safeland.classes import PALETTE_RGB, UNKNOWN, Cls
+from safeland.classes import PALETTE_RGB, UNKNOWN, Cls, colorize
 from safeland.errors import ConfigError
 from webui.app import check_bind_host, is_loopback
 from webui.gate import OperatorGate, generate_pin
@@ -66,6 +66,13 @@ def test_map_rgba_exact_class_colours_north_up() -> None:
     assert tuple(rgba[3, 0, :3]) == tuple(PALETTE_RGB[Cls.GRASS]) and rgba[3, 0, 3] == 255
     assert tuple(rgba[0, 2, :3]) == tuple(PALETTE_RGB[Cls.PERSON])
     assert rgba[1, 1, 3] == 0  # unknown is transparent
+
+
+def test_map_rgba_matches_colorize_for_every_id() -> None:
+    ids = np.arange(256, dtype=np.uint8).reshape(16, 16)
+    rgba = map_rgba(ids)
+    assert rgba.dtype == np.uint8 and rgba.flags.c_contiguous
+    np.testing.assert_array_equal(rgba, colorize(ids, alpha=255)[::-1])
 
 
 def test_ring_segments_are_circles_of_the_radius() -> None:
