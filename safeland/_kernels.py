@@ -221,7 +221,8 @@ def _fuse_cell(typingctx, vals, vbase, lik, lbase, dec, a32, one_m_a, keep, floo
 @njit(cache=True, nogil=True, fastmath=False)
 def _cell_update(vflat, vbase, lflat, lbase, dec, a32, one_m_a, keep, floor_c, uniform):
     """`_fuse_cell` outside fast-math (a callee inherits its caller's flags unless set)."""
-    return _fuse_cell(vflat, vbase, lflat, lbase, dec, a32, one_m_a, keep, floor_c, uniform)
+    # (mypy sees the intrinsic's typing signature, which has the typing context first)
+    return _fuse_cell(vflat, vbase, lflat, lbase, dec, a32, one_m_a, keep, floor_c, uniform)  # type: ignore[call-arg]
 
 
 @njit(cache=True, nogil=True, fastmath=True)
