@@ -41,6 +41,19 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=2)
     t.add_argument("--arch", default="safeland-tiny", help="architecture name (see model.py)")
+    t.add_argument(
+        "--rotate", action="store_true", help="random 90-degree rotations and vertical flips"
+    )
+    t.add_argument(
+        "--color-aug", action="store_true", help="hue / saturation jitter and occasional blur"
+    )
+    t.add_argument(
+        "--until",
+        metavar="HH:MM",
+        help="stop at this UTC wall-clock time (next occurrence); the learning rate then decays "
+        "over wall time from this run's start to it",
+    )
+    t.add_argument("--phase", default="", help="a label for this run's history entries")
     t.set_defaults(func=run_train)
 
     e = sub.add_parser("eval-segmenter", help="score a segmenter on labelled aerial images")
@@ -88,6 +101,10 @@ def run_train(args: argparse.Namespace) -> int:
         person_crop_p=args.person_crop_p,
         seed=args.seed,
         threads=args.threads,
+        rotate=args.rotate,
+        color_aug=args.color_aug,
+        deadline_unix=_deadline(args.until) if args.until else 0.0,
+        extra={"phase": args.phase} if args.phase else {},
     )
     rec = train(cfg, log=lambda s: print(s, file=sys.stderr))
     h = rec.get("holdout") or {}
@@ -98,6 +115,23 @@ def run_train(args: argparse.Namespace) -> int:
         )
     print(f"model: {rec['model']}")
     return 0
+
+
+def _deadline(hhmm: str) -> float:
+    """Unix time of the next HH:MM (UTC)."""
+    import datetime as dt
+
+    from ..errors import SegmentationError
+
+    try:
+        h, m = (int(v) for v in hhmm.split(":"))
+        now = dt.datetime.now(dt.UTC)
+        t = now.replace(hour=h, minute=m, second=0, microsecond=0)
+    except ValueError as err:
+        raise SegmentationError(f"--until {hhmm!r}: expected HH:MM (UTC)") from err
+    if t <= now:
+        t += dt.timedelta(days=1)
+    return t.timestamp()
 
 
 def _pick_model(path: str | None, backend: str, threads: int) -> Any:

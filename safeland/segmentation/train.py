@@ -57,6 +57,13 @@ class TrainConfig:
     seed: int = 0
     threads: int = 2
     eval_every_min: float = 3.0
+    #: random 90-degree rotations and vertical flips too (nadir views have no "up")
+    rotate: bool = False
+    #: hue / saturation jitter and an occasional blur on top of brightness / contrast
+    color_aug: bool = False
+    #: stop at this wall-clock time (Unix seconds; 0 = no deadline). With a deadline the learning
+    #: rate follows wall time: warm-up then poly decay from this run's start to the deadline.
+    deadline_unix: float = 0.0
     checkpoint_every_s: float = 60.0
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -86,11 +93,16 @@ class _Sampler:
         crop_px: int,
         person_p: float,
         rng: np.random.Generator,
+        *,
+        rotate: bool = False,
+        color_aug: bool = False,
     ) -> None:
         self.items = list(items)
         self.crop = crop_px
         self.person_p = person_p
         self.rng = rng
+        self.rotate = rotate
+        self.color_aug = color_aug
         self.person_px = [np.argwhere(it.labels == Cls.PERSON) for it in self.items]
 
     def sample(self) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8]]:
@@ -117,11 +129,28 @@ class _Sampler:
         lab = lab[y0 : y0 + c, x0 : x0 + c]
         if rng.random() < 0.5:
             img, lab = img[:, ::-1], lab[:, ::-1]
+        if self.rotate:
+            k = int(rng.integers(4))
+            img, lab = np.rot90(img, k), np.rot90(lab, k)
+        if self.color_aug:
+            img = _color_jitter(np.ascontiguousarray(img), rng)
         # brightness / contrast jitter
         a = rng.uniform(0.75, 1.25)
         b = rng.uniform(-20, 20)
         img = np.clip(img.astype(np.float32) * a + b, 0, 255).astype(np.uint8)
         return np.ascontiguousarray(img), np.ascontiguousarray(lab)
+
+
+def _color_jitter(img: npt.NDArray[np.uint8], rng: np.random.Generator) -> npt.NDArray[np.uint8]:
+    """Hue shift (+-8 of OpenCV's 180), saturation x0.6-1.4, and a Gaussian blur 30% of the time."""
+    hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV).astype(np.int16)
+    hsv[..., 0] = (hsv[..., 0] + int(rng.integers(-8, 9))) % 180
+    hsv[..., 1] = np.clip(hsv[..., 1] * rng.uniform(0.6, 1.4), 0, 255)
+    out = np.asarray(cv2.cvtColor(hsv.astype(np.uint8), cv2.COLOR_HSV2BGR), np.uint8)
+    if rng.random() < 0.3:
+        sigma = float(rng.uniform(0.5, 1.5))
+        out = np.asarray(cv2.GaussianBlur(out, (0, 0), sigma), np.uint8)
+    return out
 
 
 def load_real(
@@ -172,6 +201,17 @@ def sim_renders(
     return items
 
 
+def _lr_wall(cfg: TrainConfig, now_unix: float, start_unix: float) -> float:
+    """Learning rate on a wall-clock schedule from `start_unix` to the deadline."""
+    total = max(cfg.deadline_unix - start_unix, 1.0)
+    t = now_unix - start_unix
+    warm = min(60.0, 0.05 * total)
+    if t < warm:
+        return cfg.lr * (0.1 + 0.9 * t / warm)
+    frac = min(1.0, (t - warm) / max(total - warm, 1.0))
+    return cfg.lr * max(0.02, (1.0 - frac) ** 0.9)
+
+
 def _lr_at(cfg: TrainConfig, elapsed_s: float) -> float:
     total = cfg.minutes * 60.0
     warm = min(30.0, 0.05 * total)
@@ -207,8 +247,9 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
         bar.close()
         log(f"sim: {len(sim)} rendered training images")
     weights = class_weights([it.labels for it in real + sim], person_boost=cfg.person_boost)
-    real_s = _Sampler(real, cfg.crop_px, cfg.person_crop_p, rng)
-    sim_s = _Sampler(sim, cfg.crop_px, cfg.person_crop_p, rng) if sim else None
+    aug = {"rotate": cfg.rotate, "color_aug": cfg.color_aug}
+    real_s = _Sampler(real, cfg.crop_px, cfg.person_crop_p, rng, **aug)
+    sim_s = _Sampler(sim, cfg.crop_px, cfg.person_crop_p, rng, **aug) if sim else None
 
     model = build_segformer(cfg.arch)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -273,7 +314,13 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
     last_ckpt = time.perf_counter()
     next_eval = (math.floor(elapsed_s / 60.0 / cfg.eval_every_min) + 1) * cfg.eval_every_min * 60.0
     loss_ema = None
+    start_unix = time.time()
+    if cfg.deadline_unix and cfg.deadline_unix <= start_unix:
+        raise SegmentationError("the training deadline has already passed")
     while elapsed_s < budget_s:
+        if cfg.deadline_unix and time.time() >= cfg.deadline_unix:
+            log(f"deadline reached at step {step}, {elapsed_s / 60:.1f} min of training")
+            break
         t0 = time.perf_counter()
         xs, ys = [], []
         for _ in range(cfg.batch):
@@ -284,7 +331,11 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
         x = torch.from_numpy(np.stack(xs))
         y = torch.from_numpy(np.stack(ys).astype(np.int64))
         for g in opt.param_groups:
-            g["lr"] = _lr_at(cfg, elapsed_s)
+            g["lr"] = (
+                _lr_wall(cfg, time.time(), start_unix)
+                if cfg.deadline_unix
+                else _lr_at(cfg, elapsed_s)
+            )
         logits = model(pixel_values=x).logits
         up = torch.nn.functional.interpolate(
             logits, size=y.shape[-2:], mode="bilinear", align_corners=False
@@ -306,6 +357,8 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
                 {
                     "minutes": round(elapsed_s / 60, 2),
                     "step": step,
+                    "utc": time.strftime("%H:%M:%S", time.gmtime()),
+                    "phase": cfg.extra.get("phase", ""),
                     "miou": r["miou"],
                     "person_iou": r["person_iou"],
                     "person_recall": r["person_recall"],
@@ -334,6 +387,8 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
                 "person_recall": final["person_recall"],
                 "sequences": {k: v["miou"] for k, v in final["sequences"].items()},
                 "loss": round(loss_ema or 0.0, 4),
+                "utc": time.strftime("%H:%M:%S", time.gmtime()),
+                "phase": cfg.extra.get("phase", ""),
                 "final": True,
             }
         )

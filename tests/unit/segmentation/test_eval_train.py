@@ -152,3 +152,49 @@ def test_person_instances_count_blobs_found() -> None:
     pi = PersonInstances(min_px=16)
     pi.add(t, p)
     assert pi.summary() == {"people": 2, "found": 1, "recall": 50.0}
+
+
+@pytest.mark.parametrize("rotate", [False, True])
+def test_sampler_rotations_keep_image_and_labels_aligned(rotate: bool) -> None:
+    from safeland.segmentation.data import LabelledImage
+    from safeland.segmentation.train import _Sampler
+
+    lab = np.zeros((64, 64), np.uint8)
+    lab[:32, :32] = 1  # one asymmetric corner
+    img = np.zeros((64, 64, 3), np.uint8)
+    img[..., 0] = np.where(lab == 1, 200, 50)
+    img[..., 1] = np.where(lab == 1, 50, 200)
+    s = _Sampler([LabelledImage("x/0", img, lab)], 64, 0.0, np.random.default_rng(1), rotate=rotate)
+    corners = set()
+    for _ in range(60):
+        im, lb = s.sample()
+        assert im.shape == (64, 64, 3) and lb.shape == (64, 64)
+        # brightness / contrast jitter is monotonic: the channel order still tells the label
+        # (away from the edge, where the bilinear image and the nearest-neighbour labels blend)
+        d = im[..., 0].astype(int) - im[..., 1].astype(int)
+        # (OpenCV's nearest-neighbour resize is up to a pixel off its bilinear one at the edge)
+        agree = np.concatenate([lb[d > 60] == 1, lb[d < -60] == 0])
+        assert agree.mean() > 0.97
+        assert np.mean(np.abs(d) > 60) > 0.8
+        ys, xs = np.nonzero(lb == 1)
+        corners.add((bool(ys.mean() < 32), bool(xs.mean() < 32)))
+    # flips alone reach two corners; rotations and flips reach all four
+    assert len(corners) == (4 if rotate else 2)
+
+
+def test_color_jitter_changes_colours_not_labels() -> None:
+    from safeland.segmentation.data import LabelledImage
+    from safeland.segmentation.train import _Sampler
+
+    rng = np.random.default_rng(2)
+    img = rng.integers(0, 255, (48, 48, 3), dtype=np.uint8)
+    lab = rng.integers(0, 5, (48, 48), dtype=np.uint8)
+    plain = _Sampler([LabelledImage("x/0", img, lab)], 48, 0.0, np.random.default_rng(3))
+    jit = _Sampler(
+        [LabelledImage("x/0", img, lab)], 48, 0.0, np.random.default_rng(3), color_aug=True
+    )
+    # the first draw: the same geometry from the same random stream, other colours
+    (a, la), (b, lb) = plain.sample(), jit.sample()
+    np.testing.assert_array_equal(la, lb)
+    assert a.dtype == b.dtype == np.uint8 and a.shape == b.shape
+    assert np.mean(np.abs(a.astype(int) - b.astype(int))) > 1.0
