@@ -347,6 +347,9 @@ class GroundStation:
                 )
                 if self.extra is not None and hasattr(self.extra, "draw"):
                     self.extra.draw(snap)
+            # The update is complete: send it now. Without this viser's sender, woken by the
+            # update, first waits out its 1/60 s message window (to batch streamed updates).
+            self.server.flush()
         except Exception as err:  # the UI never takes the flight loop down with it
             print(f"safeland: draw error: {err!r}")
         self.draw_wall_s.append(time.perf_counter() - t0)
