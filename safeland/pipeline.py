@@ -87,6 +87,11 @@ def map_frame(gmap: GroundMap, frame: Frame, seg: Segmentation) -> dict[str, flo
         InvalidInputError: NaN pose, AGL <= 0 or NaN, softmax of the wrong shape.
     """
     validate_pose(frame.T_world_body, frame.agl_m)
+    return _map_valid_frame(gmap, frame, seg)
+
+
+def _map_valid_frame(gmap: GroundMap, frame: Frame, seg: Segmentation) -> dict[str, float]:
+    """`map_frame` for a frame whose pose and AGL are already validated."""
     x, y, z = frame.xyz_m
     obs = Observation(
         probs=seg.probs,
@@ -240,7 +245,7 @@ class LandingPipeline:
             seg = self.segment(frame)
             t1 = perf_counter()
             timings["segment"] = (t1 - t0) * 1e3
-            timings.update(map_frame(self.map, frame, seg))
+            timings.update(_map_valid_frame(self.map, frame, seg))  # validated above
             t2 = perf_counter()
             self._snapshot = self.map.snapshot()
             t3 = perf_counter()
