@@ -302,13 +302,14 @@ class GroundStation:
         last_draw = 0.0
         settled = True  # the last snapshot drawn has had its heavy panels drawn too
         while not self._stop.is_set():
-            snap = self.source.wait_new(last_seq, 0.1)
+            snap = self.source.wait_new(last_seq, 0.25)
             if snap is None:
                 continue
             now = time.perf_counter()
             if snap.seq == last_seq:
-                # no new snapshot (a paused replay, a flight over): finish the last one
-                if not settled and now - last_heavy >= 0.2:
+                # no new snapshot for a while (a paused replay, a flight over): finish the last
+                # one (not between two frames of a running flight: that would delay the next)
+                if not settled and now - last_draw >= 0.5:
                     self._draw(snap, heavy=True, force_camera=True)
                     last_heavy = now
                     settled = True
