@@ -115,13 +115,17 @@ class _Intrusion:
     @property
     def latency_s(self) -> float | None:
         """Intervention time minus the observable entry: the later of the truth entry and the
-        first frame that had the person in view (a camera cannot react to what it never saw)."""
+        first frame that had the person in view (a camera cannot react to what it never saw).
+        None without an intervention, and for a person never in any frame during the intrusion
+        (an intervention then had another cause: there is no response to time); an intervention
+        before the entry (pre-empted) counts 0."""
         if self.t_intervention_s is None:
             return None
-        start = self.t_enter_s
-        if self.t_observed_s is not None:
-            start = max(start, self.t_observed_s)
-        return max(self.t_intervention_s - start, 0.0)
+        if self.preempted or self.t_intervention_s <= self.t_enter_s:
+            return 0.0
+        if self.t_observed_s is None:
+            return None
+        return max(self.t_intervention_s - max(self.t_enter_s, self.t_observed_s), 0.0)
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
