@@ -130,6 +130,39 @@ def _vadd(builder, a, b):
     return builder.fadd(a, b)
 
 
+#: True: sum in the trees the previous scalar kernel compiled to (what LLVM's reassociation made
+#: of its per-class loops), so fused values are bit-identical to it; the long scalar chains make
+#: the fuse stage ~45% slower than the vector trees (False), which differ from it by <= 2 ulp.
+BIT_COMPAT_TREES = False
+_S_TREE = (((0, 9), 1, 2, 3, 4, 5, 6, 7, 8, 10, 17, 19), ((11, 12), 13, 14, 15, 16, 18))
+_NORM_TREE = (
+    (0, 1),
+    (2, 3),
+    ((4, 5), 6),
+    ((7, 8), 9, 10),
+    ((11, 12), 13, 14, 15),
+    ((16, 17), 18, 19),
+)
+
+
+def _fold(builder, lanes, tree):
+    """Scalar sum of `lanes` along `tree`: an int is a lane, a tuple a left fold of its items."""
+    if isinstance(tree, int):
+        return lanes[tree]
+    acc = _fold(builder, lanes, tree[0])
+    for t in tree[1:]:
+        acc = builder.fadd(acc, _fold(builder, lanes, t))
+    return acc
+
+
+def _sum20(builder, a, b, tree):
+    if not BIT_COMPAT_TREES:
+        return _reduce20(builder, _vadd, a, b)
+    lanes = [builder.extract_element(a, ir.Constant(_I32, k)) for k in range(16)]
+    lanes += [builder.extract_element(b, ir.Constant(_I32, k)) for k in range(4)]
+    return _fold(builder, lanes, tree)
+
+
 def _load(builder, p, off, vt):
     q = builder.gep(p, [ir.Constant(_I64, off)])
     return builder.load(builder.bitcast(q, vt.as_pointer()), align=4)
@@ -171,7 +204,7 @@ def _fuse_cell(typingctx, vals, vbase, lik, lbase, dec, a32, one_m_a, keep, floo
         q1 = _vmax(
             builder, builder.fsub(v1, _splat(builder, dec_v, _V4)), ir.Constant(_V4, [0.0] * 4)
         )
-        s = builder.fpext(_reduce20(builder, _vadd, q0, q1), _F64)
+        s = builder.fpext(_sum20(builder, q0, q1, _S_TREE), _F64)
         pos = builder.fcmp_ordered(">", s, eps)
         ga = builder.select(pos, builder.fptrunc(builder.fdiv(keep_v, s), _F32), zero)
         gb = builder.select(pos, floor_v, unif_v)
@@ -183,15 +216,35 @@ def _fuse_cell(typingctx, vals, vbase, lik, lbase, dec, a32, one_m_a, keep, floo
             _load(builder, lp, 16, _V4),
             _fma(builder, q1, _splat(builder, ga, _V4), _splat(builder, gb, _V4)),
         )
-        norm = _reduce20(builder, _vadd, L0, L1)
+        norm = _sum20(builder, L0, L1, _NORM_TREE)
         npos = builder.fcmp_ordered(">", builder.fpext(norm, _F64), eps)
         scale = builder.select(npos, builder.fdiv(oma_v, norm), zero)
-        o0 = _fma(
-            builder, L0, _splat(builder, scale, _V16), builder.fmul(_splat(builder, a_v, _V16), q0)
-        )
-        o1 = _fma(
-            builder, L1, _splat(builder, scale, _V4), builder.fmul(_splat(builder, a_v, _V4), q1)
-        )
+        if BIT_COMPAT_TREES:  # fma(Q, alpha, L * scale), as the previous kernel
+            o0 = _fma(
+                builder,
+                q0,
+                _splat(builder, a_v, _V16),
+                builder.fmul(L0, _splat(builder, scale, _V16)),
+            )
+            o1 = _fma(
+                builder,
+                q1,
+                _splat(builder, a_v, _V4),
+                builder.fmul(L1, _splat(builder, scale, _V4)),
+            )
+        else:
+            o0 = _fma(
+                builder,
+                L0,
+                _splat(builder, scale, _V16),
+                builder.fmul(_splat(builder, a_v, _V16), q0),
+            )
+            o1 = _fma(
+                builder,
+                L1,
+                _splat(builder, scale, _V4),
+                builder.fmul(_splat(builder, a_v, _V4), q1),
+            )
         o0 = _vmin(builder, o0, ir.Constant(_V16, [1.0] * 16))
         o1 = _vmin(builder, o1, ir.Constant(_V4, [1.0] * 4))
         _store(builder, o0, vp, 0)
