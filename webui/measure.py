@@ -165,6 +165,7 @@ def measure(
     chromium: str,
     stalled: int = 3,
     viewport: tuple[int, int] = (1280, 800),
+    hide_3d: bool = False,
 ) -> dict[str, Any]:
     """Run the demo, connect `browsers` pages for `seconds`, return the figures."""
     from playwright.sync_api import sync_playwright
@@ -210,6 +211,8 @@ def measure(
                 page = ctx.new_page()
                 page.goto(app.station.url, wait_until="domcontentloaded")
                 page.wait_for_selector("#sl-stamp", timeout=60_000)
+                if hide_3d:  # diagnosis: the same page without drawing the 3D view
+                    page.add_style_tag(content="canvas { display: none !important; }")
                 page.evaluate(_OBSERVER_JS)
                 pages.append(page)
             time.sleep(2.0)
@@ -272,6 +275,7 @@ def measure(
         "stalled_clients": stalled,
         "stalled_clients_connected": stalled_connected,
         "viewport": list(viewport),
+        "hide_3d": hide_3d,
         "loop_step_ms_median_no_browser": step_ms_alone,
         "loop_step_ms_median_with_browsers": step_ms_with,
         "draw_ms_median": draw_ms,
@@ -293,6 +297,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--chromium", default="/usr/bin/chromium")
     ap.add_argument("--stalled", type=int, default=3, help="websocket clients that never read")
     ap.add_argument("--viewport", default="1280x800", help="browser viewport WxH")
+    ap.add_argument(
+        "--hide-3d",
+        action="store_true",
+        help="diagnosis: hide the 3D canvas (the browser stops drawing it; updates still apply)",
+    )
     ap.add_argument("--json", metavar="OUT.json")
     args = ap.parse_args(argv)
     settings = DemoSettings(
@@ -309,6 +318,7 @@ def main(argv: list[str] | None = None) -> int:
         chromium=args.chromium,
         stalled=args.stalled,
         viewport=(w, h),
+        hide_3d=args.hide_3d,
     )
     text = json.dumps(out, indent=1, default=str)
     print(text)
