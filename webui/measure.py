@@ -210,7 +210,8 @@ def measure(
                 ctx = b.new_context(viewport={"width": viewport[0], "height": viewport[1]})
                 page = ctx.new_page()
                 page.goto(app.station.url, wait_until="domcontentloaded")
-                page.wait_for_selector("#sl-stamp", timeout=60_000)
+                # attached, not "visible": the stamp is replaced 10 times a second
+                page.wait_for_selector("#sl-stamp", state="attached", timeout=60_000)
                 if hide_3d:  # diagnosis: the same page without drawing the 3D view
                     page.add_style_tag(content="canvas { display: none !important; }")
                 page.evaluate(_OBSERVER_JS)
