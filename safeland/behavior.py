@@ -726,7 +726,7 @@ class LandingTree:
                 self._select(best, "view", "spot_selected", "best spot in view")
                 return self._approach_command()
             hist = self._best_in_history()
-            if hist is not None and len(tk.inp.history) > 0 and st.legs > 0:
+            if hist is not None and st.legs > 0:
                 self._select(hist, "history", "spot_selected", "spot from the landing history")
                 return self._approach_command()
         # a square spiral, so a long search stays around where it began

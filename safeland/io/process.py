@@ -7,7 +7,6 @@ recorded one at the same stamp (phase, selected spot within one map cell).
 
 from __future__ import annotations
 
-import contextlib
 import math
 import queue
 import sys
@@ -97,30 +96,6 @@ def _truth_segmenter() -> Segmenter:
 
         return TruthSegmenter()
     return SimTruthSegmenter(downsample=4)
-
-
-def _warm_up() -> None:
-    """Start numba and load the compiled map and truth kernels (the first numba call in a process
-    costs ~0.3 s: LLVM and target start-up, cache loads), and import the behaviour tree, while the
-    index pass reads the file. Any error surfaces later, where the kernels are really used."""
-    with contextlib.suppress(Exception):
-        from ..camera import PinholeCamera
-        from ..config import MapConfig
-        from ..geometry import T_body_cam_nadir, make_T
-        from ..mapping import GroundMap, Observation
-        from ..segmentation.truth import one_hot_downsample
-
-        cam = PinholeCamera.from_hfov(16, 12, 90.0)
-        gmap = GroundMap(MapConfig(size_m=4.0))
-        T_world_cam = make_T(np.eye(3), np.array([0.0, 0.0, 5.0])) @ T_body_cam_nadir()
-        probs = np.full((20, cam.height_px, cam.width_px), 0.05, dtype=np.float32)
-        gmap.update(Observation(probs, cam, T_world_cam, 0.0, 5.0), (0.0, 0.0), 0)
-        gmap.snapshot()
-        ids = np.zeros((8, 8), dtype=np.uint8)
-        ids.flags.writeable = False  # as decoded from a recording (numba types it apart)
-        one_hot_downsample(ids, 4)
-    with contextlib.suppress(ImportError):
-        from .. import behavior  # noqa: F401
 
 
 @dataclass
@@ -259,7 +234,6 @@ def process_flight(
     if out is not None and Path(out).resolve() == Path(path).resolve():
         raise RecordingError(f"--out {out}: would overwrite the flight being read")
     wall0 = time.perf_counter()
-    threading.Thread(target=_warm_up, name="process-warm-up", daemon=True).start()
     flight = open_flight(path, topics, config=cfg)
     with flight:
         mode, seg = _make_segmenter(segmenter, flight, cfg)

@@ -74,14 +74,14 @@ def block_fractions(
         raise SegmentationError(f"truth: image {W}x{H} too small for 1/{factor}")
     ids = ids[: h * factor, : w * factor]
     if layout == "hwc":
+        if conservative_dynamic:
+            raise SegmentationError("block_fractions: the conservative rule needs layout 'chw'")
         cls = np.minimum(np.arange(256, dtype=np.int64), NUM_CLASSES)  # spill bin C
         key = _block_index(H, W, factor).astype(np.int64) * (NUM_CLASSES + 1)
         key += cls[ids]
         counts = np.bincount(key.ravel(), minlength=(NUM_CLASSES + 1) * h * w)
         hwc = counts.reshape(h, w, NUM_CLASSES + 1)[..., :NUM_CLASSES].astype(np.float32)
         hwc *= np.float32(1.0 / (factor * factor))
-        if conservative_dynamic:
-            raise SegmentationError("block_fractions: the conservative rule needs layout 'chw'")
         return hwc
     # class-major fractions are the core truth segmenter's (compiled) job
     return one_hot_downsample(ids, factor, conservative_dynamic=conservative_dynamic)
@@ -90,9 +90,6 @@ def block_fractions(
 class SimTruthSegmenter(TruthSegmenter):
     """Perfect segmentation from `frame.truth_classes` at 1/`downsample`: the core
     `TruthSegmenter` (compiled block fractions), kept under the simulator's name."""
-
-    def __init__(self, *, downsample: int = 4) -> None:
-        super().__init__(downsample=downsample)
 
 
 class NoisySegmenter:
