@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -96,9 +96,7 @@ def iter_grids(path: str | Path, topic: str | None = None) -> Iterator[GridSampl
             if g is not None:
                 yield g
     finally:
-        close: Callable[[], None] | None = getattr(src, "close", None)
-        if close is not None:
-            close()
+        src.close()
 
 
 def load_flight_streams(

@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -37,10 +38,23 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.set_defaults(func=run)
 
 
-def _print_warning(
-    message: Any, category: Any, filename: str, lineno: int, file: Any = None, line: Any = None
-) -> None:
-    print(f"safeland: warning: {message}", file=sys.stderr)
+ShowWarning = Callable[..., None]
+
+
+def warning_printer(other: ShowWarning) -> ShowWarning:
+    """A `warnings.showwarning` that prints a recording warning as one `safeland: warning:` line
+    and hands any other kind (a ResourceWarning from an unrelated object) to `other`."""
+    from ..errors import SafelandWarning
+
+    def show(
+        message: Any, category: Any, filename: str, lineno: int, file: Any = None, line: Any = None
+    ) -> None:
+        if isinstance(category, type) and issubclass(category, SafelandWarning):
+            print(f"safeland: warning: {message}", file=sys.stderr)
+        else:
+            other(message, category, filename, lineno, file, line)
+
+    return show
 
 
 def parse_topics(items: list[str]) -> dict[str, str]:
@@ -59,14 +73,16 @@ def parse_topics(items: list[str]) -> dict[str, str]:
 def run(args: argparse.Namespace) -> int:
     """Process the flight, print a short summary, write --json."""
     from ..config import load_config
-    from ..errors import SafelandError
+    from ..errors import SafelandError, SafelandWarning
     from ..io.process import process_flight
 
     cfg = load_config(args.config)
     topics = parse_topics(args.topic)
     with warnings.catch_warnings():
-        warnings.simplefilter("always")
-        warnings.showwarning = _print_warning
+        # only our own recording warnings become `safeland: warning:` lines; a ResourceWarning
+        # from an unrelated object collected meanwhile is not the user's business
+        warnings.simplefilter("always", SafelandWarning)
+        warnings.showwarning = warning_printer(warnings.showwarning)
         summary = process_flight(
             args.flight,
             segmenter=args.segmenter,

@@ -226,7 +226,11 @@ class Flight:
         self._pose_gap_ns = int(pose_max_gap_s * 1e9)
         self.bytes_total = self._src.bytes_total
         self.index_wall_s = 0.0
-        self._index(dict(topics or {}), require)
+        try:
+            self._index(dict(topics or {}), require)
+        except BaseException:
+            self._src.close()  # a refused recording leaves no open file behind
+            raise
 
     # -- pass 1 -------------------------------------------------------------------------------
     def _index(self, override: dict[str, str], require: tuple[str, ...]) -> None:

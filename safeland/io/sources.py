@@ -80,6 +80,15 @@ class Source:
         """(ros2msg schema text, CDR bytes) for copying into a recording, or None if impossible."""
         raise NotImplementedError
 
+    def close(self) -> None:
+        """Release the open files (a backend with none open has nothing to do)."""
+
+    def __enter__(self) -> Source:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
 
 def _register_schema(ts: Any, name: str, encoding: str, text: str) -> None:
     from rosbags.typesys import get_types_from_idl, get_types_from_msg

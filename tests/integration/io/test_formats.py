@@ -109,11 +109,13 @@ def test_real_ros1_bag_cut_in_half(tmp_path: Path, recordings_dir: Path) -> None
     data = (recordings_dir / "ros1" / "example.bag").read_bytes()
     cut = tmp_path / "example_cut.bag"
     cut.write_bytes(data[: len(data) // 2])
-    full = open_source(recordings_dir / "ros1" / "example.bag")
-    everything = {(m.topic, m.log_time_ns, bytes(m.data)) for m in full.scan(lambda t, ty: True)}
-    src = open_source(cut)
-    got = [(m.topic, m.log_time_ns, bytes(m.data)) for m in src.scan(lambda t, ty: True)]
-    assert src.truncated and 0 < len(got) < len(everything)
-    assert set(got) <= everything
-    pose = next(m for m in src.scan(lambda t, ty: t == "/turtle1/pose"))
-    assert src.decode(pose).x > 0  # type: ignore[attr-defined]
+    with open_source(recordings_dir / "ros1" / "example.bag") as full:
+        everything = {
+            (m.topic, m.log_time_ns, bytes(m.data)) for m in full.scan(lambda t, ty: True)
+        }
+    with open_source(cut) as src:
+        got = [(m.topic, m.log_time_ns, bytes(m.data)) for m in src.scan(lambda t, ty: True)]
+        assert src.truncated and 0 < len(got) < len(everything)
+        assert set(got) <= everything
+        pose = next(m for m in src.scan(lambda t, ty: t == "/turtle1/pose"))
+        assert src.decode(pose).x > 0  # type: ignore[attr-defined]

@@ -31,10 +31,10 @@ def test_real_recordings_read_then_refused(
     recordings_dir: Path, rel: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
     path = recordings_dir / rel
-    src = open_source(path)
-    n = sum(1 for _ in src.scan(lambda topic, msgtype: True))
-    assert n == CASES[rel]
-    assert sum(src.counts.values()) == CASES[rel]
+    with open_source(path) as src:
+        n = sum(1 for _ in src.scan(lambda topic, msgtype: True))
+        assert n == CASES[rel]
+        assert sum(src.counts.values()) == CASES[rel]
     with pytest.raises(RecordingError, match=rf"no camera topic.*; {CASES[rel]} messages"):
         open_flight(path)
     rc = main(["process", "--no-progress", str(path)])
@@ -50,14 +50,14 @@ def test_real_messages_decode(recordings_dir: Path) -> None:
         ("rosbag2/rosbag2_py_mcap_wbag", "AAA"),
         ("ros1/example.bag", "/turtle1/pose"),
     ):
-        src = open_source(recordings_dir / rel)
-        msgs = [m for m in src.scan(lambda t, ty, topic=topic: t == topic)]
-        assert msgs, rel
-        decoded = src.decode(msgs[0])
-        assert decoded is not None
-        if rel.endswith("talker"):
-            assert "Hello" in decoded.data  # type: ignore[attr-defined]
-        assert src.as_cdr(msgs[0]) is not None
+        with open_source(recordings_dir / rel) as src:
+            msgs = [m for m in src.scan(lambda t, ty, topic=topic: t == topic)]
+            assert msgs, rel
+            decoded = src.decode(msgs[0])
+            assert decoded is not None
+            if rel.endswith("talker"):
+                assert "Hello" in decoded.data  # type: ignore[attr-defined]
+            assert src.as_cdr(msgs[0]) is not None
 
 
 @pytest.mark.parametrize(
@@ -72,3 +72,30 @@ def test_real_non_recordings_refused(
     rc = main(["process", "--no-progress", str(recordings_dir / rel)])
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1 and word in err
+
+
+def test_refused_recording_leaves_no_open_file(recordings_dir: Path) -> None:
+    """A recording refused while indexing closes its file (CI once printed a ResourceWarning from
+    a leaked handle as a second `safeland: warning:` line under the error)."""
+    import gc
+    import warnings
+
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always", ResourceWarning)
+        with pytest.raises(RecordingError, match="no camera topic"):
+            open_flight(recordings_dir / "ros1" / "example.bag")
+        gc.collect()
+    assert not [w for w in seen if issubclass(w.category, ResourceWarning)]
+
+
+def test_cli_prints_only_recording_warnings(capsys: pytest.CaptureFixture[str]) -> None:
+    """`safeland: warning:` is for SafelandWarning; any other kind goes to the previous printer."""
+    from safeland.commands.process_cmd import warning_printer
+    from safeland.errors import SafelandWarning
+
+    others: list[tuple[str, type]] = []
+    show = warning_printer(lambda message, category, *rest: others.append((message, category)))
+    show("cut short", SafelandWarning, "x.py", 1)
+    show("unclosed file", ResourceWarning, "x.py", 1)
+    assert capsys.readouterr().err == "safeland: warning: cut short\n"
+    assert others == [("unclosed file", ResourceWarning)]

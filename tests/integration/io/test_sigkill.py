@@ -57,6 +57,8 @@ def test_sigkill_loses_at_most_the_open_chunk(tmp_path: Path) -> None:
         if proc.poll() is None:
             proc.kill()
             proc.wait(timeout=30)
+        if proc.stdout is not None:
+            proc.stdout.close()
     assert proc.returncode == -signal.SIGKILL
     assert written >= 40
     with pytest.warns(SafelandWarning, match="truncated"):
