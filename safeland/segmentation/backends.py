@@ -128,17 +128,10 @@ class OnnxSegmenter(_ModelSegmenter):
         if not p.is_file():
             raise SegmentationError(f"onnx: no model at {p}")
         self.prep = Preprocessing.load(p.parent)
-        so = ort.SessionOptions()
-        so.intra_op_num_threads = threads
-        so.inter_op_num_threads = 1
-        so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-        so.log_severity_level = 3
-        # no busy-waiting between ops: on a shared CPU (the pipeline, the UI, other processes)
-        # spinning threads cost more than they save (measured: 79 -> 64 ms at load 6, 2 cores)
-        so.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        self._threads = threads
         try:
             self.session = ort.InferenceSession(
-                str(p), so, providers=_providers(ort.get_available_providers())
+                str(p), self._options(), providers=_providers(ort.get_available_providers())
             )
         except Exception as err:  # onnxruntime raises its own exception types
             msg = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
@@ -154,7 +147,50 @@ class OnnxSegmenter(_ModelSegmenter):
             channels = int(self.session.run(None, {self.input_name: probe})[0].shape[1])
         self.prep.check_labels(channels, who=f"onnx: {p}")
         self.path = p
+        #: the input's symbolic dimensions (None where fixed), for the per-shape sessions
+        self._dims: list[str | None] = [d if isinstance(d, str) else None for d in inputs[0].shape]
+        self._by_shape: dict[tuple[int, ...], Any] = {}
+
+    def _options(self, fixed: dict[str, int] | None = None) -> Any:
+        import onnxruntime as ort
+
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = self._threads
+        so.inter_op_num_threads = 1
+        so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        so.log_severity_level = 3
+        # no busy-waiting between ops: on a shared CPU (the pipeline, the UI, other processes)
+        # spinning threads cost more than they save (measured: 79 -> 64 ms at load 6, 2 cores)
+        so.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        for name, size in (fixed or {}).items():
+            so.add_free_dimension_override_by_name(name, size)
+        return so
+
+    #: per-shape CPU sessions kept at most (a camera gives one shape; a bench a few)
+    MAX_SHAPES = 4
+
+    def _session_for(self, shape: tuple[int, ...]) -> Any:
+        """A CPU session with the input's free dimensions fixed to `shape` (built on first use,
+        about 70 ms): the shape arithmetic folds away at load, 10 % faster per run than the
+        dynamic-shape session. GPU providers and odd models keep the one dynamic session."""
+        s = self._by_shape.get(shape)
+        if s is not None:
+            return s
+        fixed = {d: n for d, n in zip(self._dims, shape, strict=True) if d is not None}
+        if (
+            not fixed
+            or len(self._by_shape) >= self.MAX_SHAPES
+            or self.session.get_providers() != ["CPUExecutionProvider"]
+        ):
+            return self.session
+        import onnxruntime as ort
+
+        s = ort.InferenceSession(
+            str(self.path), self._options(fixed), providers=["CPUExecutionProvider"]
+        )
+        self._by_shape[shape] = s
+        return s
 
     def _run(self, x: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
-        out = self.session.run(None, {self.input_name: x})[0]
+        out = self._session_for(tuple(x.shape)).run(None, {self.input_name: x})[0]
         return np.asarray(out, dtype=np.float32)

@@ -57,6 +57,45 @@ def test_onnx_export_gives_the_same_softmax(tiny_folder: Path) -> None:
         assert float(a.max()) > 1.5 / NUM_CLASSES
 
 
+def test_folded_head_is_the_same_function() -> None:
+    """The export's folded decode head equals the SegFormer head followed by the softmax, with
+    batch-norm statistics far from the identity (a fold that dropped the scale would show)."""
+    import torch
+
+    from safeland.segmentation.model import FoldedHeadModel, SoftmaxModel
+
+    torch.manual_seed(3)
+    m = build_segformer("test-micro").eval()
+    bn = m.decode_head.batch_norm
+    with torch.no_grad():
+        for w in m.parameters():  # weights far from the tiny initialisation: varied outputs
+            if w.ndim > 1:
+                w.normal_(0.0, 0.3)
+        bn.running_mean.uniform_(-2.0, 2.0)
+        bn.running_var.uniform_(0.2, 4.0)
+        bn.weight.uniform_(0.5, 2.0)
+        bn.bias.uniform_(-1.0, 1.0)
+    x = torch.randn(2, 3, 96, 160)
+    with torch.no_grad():
+        a = SoftmaxModel(m).eval()(x)
+        b = FoldedHeadModel(m).eval()(x)
+    assert a.shape == b.shape == (2, NUM_CLASSES, 24, 40)
+    assert float((a - b).abs().max()) < 1e-5
+    assert float((a - a.mean(dim=(2, 3), keepdim=True)).abs().max()) > 0.05  # not constant
+
+
+def test_onnx_fixed_shape_sessions_match_the_dynamic_one(tiny_folder: Path) -> None:
+    seg = OnnxSegmenter(tiny_folder / "model.onnx")
+    x = np.random.default_rng(0).normal(size=(1, 3, 64, 96)).astype(np.float32)
+    dynamic = seg.session.run(None, {seg.input_name: x})[0]
+    fixed = seg._run(x)
+    assert (1, 3, 64, 96) in seg._by_shape  # a session for this shape was built
+    np.testing.assert_allclose(fixed, dynamic, atol=1e-5)
+    for i in range(OnnxSegmenter.MAX_SHAPES + 2):  # bounded: later shapes use the dynamic one
+        seg._run(np.zeros((1, 3, 32, 32 * (i + 1)), dtype=np.float32))
+    assert len(seg._by_shape) == OnnxSegmenter.MAX_SHAPES
+
+
 def test_export_leaves_the_model_in_its_mode(tmp_path: Path) -> None:
     # the legacy exporter restores the previous mode; left in train mode, outputs would drift
     m = build_segformer("test-micro").train()
