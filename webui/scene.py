@@ -20,7 +20,7 @@ from safeland.spots import LandingSpot
 
 from .snapshot import Snapshot
 
-__all__ = ["SceneLayers", "map_rgba", "ring_segments"]
+__all__ = ["SceneLayers", "grid_segments", "map_rgba", "ring_segments"]
 
 _RING_COLORS = {
     "selected": (255, 215, 0),
@@ -30,6 +30,10 @@ _RING_COLORS = {
 }
 _RING_WIDTH_M = {"selected": 0.35, "candidates": 0.18, "history": 0.12, "rejected": 0.25}
 _MAX_LABELS = 12
+_GRID_SIZE_M = 200.0
+_GRID_CELL_M = 5.0
+_GRID_COLOR = (200, 200, 200)
+_GRID_BELOW_M = 0.05
 
 
 #: class id -> RGBA packed in one uint32 (a one-gather lookup, ~4x faster than an RGBA gather)
@@ -42,6 +46,30 @@ def map_rgba(classes: npt.NDArray[np.uint8]) -> npt.NDArray[np.uint8]:
     """Exact class colours, UNKNOWN transparent, rows flipped so north is the image top."""
     ids = np.asarray(classes, dtype=np.uint8)[::-1]
     return np.ascontiguousarray(_LUT_RGBA32[ids]).view(np.uint8).reshape(*ids.shape, 4)
+
+
+def grid_segments(size_m: float, cell_m: float, piece_m: float = 50.0) -> npt.NDArray[np.float32]:
+    """Line segments (N, 2, 3) of a square grid `size_m` across, centred on the origin, z = 0,
+    every line cut into pieces of at most `piece_m`.
+
+    Pieces, not whole lines: in headless chromium's software renderer a whole 200 m line
+    showed through the map in places (likely its depth, interpolated along a line clipped at
+    the near plane under the camera); 20 m and 50 m pieces did not, and 50 m ones cost less.
+    """
+    if not (size_m > 0 and cell_m > 0 and piece_m > 0):
+        raise ValueError("grid_segments: size_m, cell_m and piece_m must be positive")
+    half = size_m / 2
+    ticks = np.arange(-half, half + cell_m / 2, cell_m)
+    cuts = np.linspace(-half, half, int(math.ceil(size_m / piece_m - 1e-9)) + 1)
+    a, b = np.meshgrid(ticks, cuts[:-1], indexing="ij")  # line position, piece start
+    _, b1 = np.meshgrid(ticks, cuts[1:], indexing="ij")
+    n = a.size
+    out = np.zeros((2 * n, 2, 3), dtype=np.float32)
+    out[:n, :, 0] = a.reshape(-1, 1)  # lines of constant x
+    out[:n, 0, 1], out[:n, 1, 1] = b.reshape(-1), b1.reshape(-1)
+    out[n:, :, 1] = a.reshape(-1, 1)  # lines of constant y
+    out[n:, 0, 0], out[n:, 1, 0] = b.reshape(-1), b1.reshape(-1)
+    return out
 
 
 def ring_segments(
@@ -75,15 +103,7 @@ class SceneLayers:
         # with three cascades: three extra shadow passes per frame and a PCF lookup per grid pixel,
         # which a software-rendering browser pays for on every frame of a 10 Hz stream.
         sc.configure_default_lights(enabled=True, cast_shadow=False)
-        self.grid = sc.add_grid(
-            "/ground_grid",
-            width=200.0,
-            height=200.0,
-            cell_size=5.0,
-            plane="xy",
-            position=(0.0, 0.0, -0.05),
-            shadow_opacity=0.0,
-        )
+        self.grid = self._add_grid()
         self.map: viser.ImageHandle | None = None
         self._map_shape: tuple[int, int] | None = None
         self._map_classes: npt.NDArray[np.uint8] | None = None
@@ -109,6 +129,19 @@ class SceneLayers:
         )
         self.show_people = True
         self._seq_drawn = -1
+
+    def _add_grid(self) -> Any:
+        """The ground grid as 1-pixel line segments every 5 m. Not viser's grid plane: that runs
+        a line-drawing shader on every pixel of the plane; in headless chromium (software WebGL)
+        frames took 104-107 ms with these lines against 110-126 ms with the plane (trace)."""
+        return self.server.scene.add_line_segments(
+            "/ground_grid",
+            points=grid_segments(_GRID_SIZE_M, _GRID_CELL_M),
+            colors=_GRID_COLOR,
+            thickness=1.0,
+            thickness_units="screen",
+            position=(0.0, 0.0, -_GRID_BELOW_M),
+        )
 
     def draw(self, s: Snapshot, *, heavy: bool) -> None:
         """Update every layer; `heavy` also redraws the trajectory (throttled by the caller)."""
@@ -144,7 +177,7 @@ class SceneLayers:
             self.map.image = map_rgba(s.map_classes)  # PNG-encoded here, sent only when changed
         self._map_classes = s.map_classes
         self.map.position = pos
-        self.grid.position = (pos[0], pos[1], s.z_ground_m - 0.05)
+        self.grid.position = (pos[0], pos[1], s.z_ground_m - _GRID_BELOW_M)
 
     def _draw_spots(self, s: Snapshot) -> None:
         z = s.z_ground_m + 0.15

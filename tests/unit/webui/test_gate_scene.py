@@ -9,7 +9,7 @@ from safeland.classes import PALETTE_RGB, UNKNOWN, Cls, colorize
 from safeland.errors import ConfigError
 from webui.app import check_bind_host, is_loopback
 from webui.gate import OperatorGate, generate_pin
-from webui.scene import map_rgba, ring_segments
+from webui.scene import grid_segments, map_rgba, ring_segments
 
 
 def test_gate_unlocks_only_with_the_pin_and_per_client() -> None:
@@ -83,3 +83,21 @@ def test_ring_segments_are_circles_of_the_radius() -> None:
     np.testing.assert_allclose(r, 3.0, atol=1e-4)
     assert np.all(segs[:, :, 2] == 2.0)
     assert ring_segments([], 3.0, 0.0).shape == (0, 2, 3)
+
+
+def test_grid_segments_span_the_square_every_cell_in_pieces() -> None:
+    segs = grid_segments(20.0, 5.0, piece_m=10.0)
+    assert segs.shape == (20, 2, 3) and segs.dtype == np.float32  # 5 + 5 lines, 2 pieces each
+    assert not segs[..., 2].any()
+    xs, ys = segs[:10], segs[10:]
+    np.testing.assert_array_equal(xs[:, 0, 0], xs[:, 1, 0])  # constant x along each piece
+    np.testing.assert_array_equal(np.unique(xs[:, 0, 0]), [-10, -5, 0, 5, 10])
+    np.testing.assert_array_equal(np.unique(ys[:, 0, 1]), [-10, -5, 0, 5, 10])
+    for x in (-10.0, 0.0, 10.0):  # each line's pieces cover -10..10 end to end
+        pieces = sorted(xs[xs[:, 0, 0] == x][:, :, 1].tolist())
+        assert pieces == [[-10.0, 0.0], [0.0, 10.0]]
+    length = np.linalg.norm(segs[:, 1] - segs[:, 0], axis=1)
+    assert length.max() <= 10.0 and length.sum() == pytest.approx(10 * 20.0)
+    assert len(grid_segments(200.0, 5.0)) == 2 * 41 * 4  # the page's grid: 50 m pieces
+    with pytest.raises(ValueError, match="positive"):
+        grid_segments(10.0, 0.0)
