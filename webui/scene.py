@@ -13,14 +13,14 @@ import numpy as np
 import numpy.typing as npt
 import viser
 
-from safeland.classes import colorize
+from safeland.classes import UNKNOWN, colorize
 from safeland.decision import CommandKind
 from safeland.geometry import quat_from_rot
 from safeland.spots import LandingSpot
 
 from .snapshot import Snapshot
 
-__all__ = ["SceneLayers", "grid_segments", "map_rgba", "ring_segments"]
+__all__ = ["SceneLayers", "grid_segments", "known_window", "map_rgba", "ring_segments"]
 
 _RING_COLORS = {
     "selected": (255, 215, 0),
@@ -46,6 +46,25 @@ def map_rgba(classes: npt.NDArray[np.uint8]) -> npt.NDArray[np.uint8]:
     """Exact class colours, UNKNOWN transparent, rows flipped so north is the image top."""
     ids = np.asarray(classes, dtype=np.uint8)[::-1]
     return np.ascontiguousarray(_LUT_RGBA32[ids]).view(np.uint8).reshape(*ids.shape, 4)
+
+
+def known_window(
+    classes: npt.NDArray[np.uint8], block: int = 32
+) -> tuple[int, int, int, int] | None:
+    """Rows r0:r1 and columns c0:c1 holding every known (not UNKNOWN) cell, widened outwards to
+    whole `block`s (clipped to the map) so the window changes size only now and then; None when
+    nothing is known. The page draws only this window: the rest would be transparent pixels that
+    a software renderer still pays for."""
+    known = np.asarray(classes) != UNKNOWN
+    rows = np.flatnonzero(known.any(axis=1))
+    if len(rows) == 0:
+        return None
+    cols = np.flatnonzero(known.any(axis=0))
+    n_rows, n_cols = known.shape
+    r0, c0 = (int(rows[0]) // block) * block, (int(cols[0]) // block) * block
+    r1 = min(n_rows, -(-(int(rows[-1]) + 1) // block) * block)
+    c1 = min(n_cols, -(-(int(cols[-1]) + 1) // block) * block)
+    return r0, r1, c0, c1
 
 
 def grid_segments(size_m: float, cell_m: float, piece_m: float = 50.0) -> npt.NDArray[np.float32]:
@@ -105,8 +124,8 @@ class SceneLayers:
         sc.configure_default_lights(enabled=True, cast_shadow=False)
         self.grid = self._add_grid()
         self.map: viser.ImageHandle | None = None
-        self._map_shape: tuple[int, int] | None = None
         self._map_classes: npt.NDArray[np.uint8] | None = None
+        self._map_window: tuple[int, int, int, int] | None = None
         self.rings: dict[str, Any] = {}
         self._ring_key: dict[str, Any] = {}
         self.labels: list[viser.LabelHandle] = []
@@ -156,15 +175,33 @@ class SceneLayers:
         if s.map_classes is None:
             return
         n_rows, n_cols = s.map_classes.shape
-        w, h = n_cols * s.map_cell_m, n_rows * s.map_cell_m
-        pos = (s.map_origin_xy_m[0] + w / 2, s.map_origin_xy_m[1] + h / 2, s.z_ground_m + 0.02)
-        if self.map is None or self._map_shape != (n_rows, n_cols):
-            rgba = map_rgba(s.map_classes)
+        cell = s.map_cell_m
+        grid_xy = (
+            s.map_origin_xy_m[0] + n_cols * cell / 2,
+            s.map_origin_xy_m[1] + n_rows * cell / 2,
+        )
+        self.grid.position = (grid_xy[0], grid_xy[1], s.z_ground_m - _GRID_BELOW_M)
+        changed = self._map_classes is None or not np.array_equal(self._map_classes, s.map_classes)
+        self._map_classes = s.map_classes
+        if changed:
+            self._map_window = known_window(s.map_classes)
+        win = self._map_window
+        if win is None:
             if self.map is not None:
-                self.map.remove()
+                self.map.visible = False
+            return
+        r0, r1, c0, c1 = win
+        # rows are south to north from the map origin, columns west to east
+        w, h = (c1 - c0) * cell, (r1 - r0) * cell
+        pos = (
+            s.map_origin_xy_m[0] + c0 * cell + w / 2,
+            s.map_origin_xy_m[1] + r0 * cell + h / 2,
+            s.z_ground_m + 0.02,
+        )
+        if self.map is None:
             self.map = self.server.scene.add_image(
                 "/map",
-                rgba,
+                map_rgba(s.map_classes[r0:r1, c0:c1]),
                 w,
                 h,
                 format="png",
@@ -172,12 +209,14 @@ class SceneLayers:
                 cast_shadow=False,
                 receive_shadow=False,
             )
-            self._map_shape = (n_rows, n_cols)
-        elif self._map_classes is None or not np.array_equal(self._map_classes, s.map_classes):
-            self.map.image = map_rgba(s.map_classes)  # PNG-encoded here, sent only when changed
-        self._map_classes = s.map_classes
-        self.map.position = pos
-        self.grid.position = (pos[0], pos[1], s.z_ground_m - _GRID_BELOW_M)
+        else:
+            if changed:  # PNG-encoded here, sent only when the classes changed
+                self.map.image = map_rgba(s.map_classes[r0:r1, c0:c1])
+            if (self.map.render_width, self.map.render_height) != (w, h):
+                self.map.render_width, self.map.render_height = w, h
+            self.map.position = pos
+            if not self.map.visible:
+                self.map.visible = True
 
     def _draw_spots(self, s: Snapshot) -> None:
         z = s.z_ground_m + 0.15

@@ -9,7 +9,7 @@ from safeland.classes import PALETTE_RGB, UNKNOWN, Cls, colorize
 from safeland.errors import ConfigError
 from webui.app import check_bind_host, is_loopback
 from webui.gate import OperatorGate, generate_pin
-from webui.scene import grid_segments, map_rgba, ring_segments
+from webui.scene import grid_segments, known_window, map_rgba, ring_segments
 
 
 def test_gate_unlocks_only_with_the_pin_and_per_client() -> None:
@@ -101,3 +101,51 @@ def test_grid_segments_span_the_square_every_cell_in_pieces() -> None:
     assert len(grid_segments(200.0, 5.0)) == 2 * 41 * 4  # the page's grid: 50 m pieces
     with pytest.raises(ValueError, match="positive"):
         grid_segments(10.0, 0.0)
+
+
+def test_known_window_covers_every_known_cell_in_whole_blocks() -> None:
+    classes = np.full((100, 120), UNKNOWN, dtype=np.uint8)
+    assert known_window(classes) is None
+    classes[40, 50] = int(Cls.GRASS)
+    classes[70, 90] = int(Cls.ROAD)
+    r0, r1, c0, c1 = known_window(classes, block=16)  # type: ignore[misc]
+    assert (r0, r1, c0, c1) == (32, 80, 48, 96)
+    win = classes[r0:r1, c0:c1]
+    assert (win != UNKNOWN).sum() == (classes != UNKNOWN).sum()  # nothing known left out
+    classes[99, 119] = int(Cls.GRASS)  # at the far corner: clipped to the map, not past it
+    assert known_window(classes, block=16) == (32, 100, 48, 120)
+
+
+def test_map_layer_draws_only_the_known_window_where_it_lies() -> None:
+    from types import SimpleNamespace
+
+    import viser
+
+    from webui.scene import SceneLayers
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        layers = SceneLayers(server)
+        classes = np.full((400, 400), UNKNOWN, dtype=np.uint8)
+        classes[100:140, 200:232] = int(Cls.GRASS)  # rows 100..139 (y), columns 200..231 (x)
+        snap = SimpleNamespace(
+            map_classes=classes, map_cell_m=0.25, map_origin_xy_m=(-50.0, -20.0), z_ground_m=1.0
+        )
+        layers._draw_map(snap)  # type: ignore[arg-type]
+        m = layers.map
+        assert m is not None and m.visible
+        # window rows 96..160, columns 192..256 (32-cell blocks): 16 m x 16 m
+        assert (m.render_width, m.render_height) == (16.0, 16.0)
+        np.testing.assert_allclose(m.position, (-50 + 224 * 0.25, -20 + 128 * 0.25, 1.02))
+        np.testing.assert_array_equal(m.image, map_rgba(classes[96:160, 192:256]))
+        classes2 = classes.copy()
+        classes2[300, 10] = int(Cls.ROAD)  # the window grows: rows 96..320, columns 0..256
+        layers._draw_map(SimpleNamespace(**{**vars(snap), "map_classes": classes2}))  # type: ignore[arg-type]
+        assert (m.render_width, m.render_height) == (64.0, 56.0)
+        np.testing.assert_allclose(m.position[:2], (-50 + 128 * 0.25, -20 + 208 * 0.25))
+        layers._draw_map(
+            SimpleNamespace(**{**vars(snap), "map_classes": np.full_like(classes, UNKNOWN)})  # type: ignore[arg-type]
+        )
+        assert not m.visible  # nothing known: nothing drawn
+    finally:
+        server.stop()
