@@ -12,6 +12,11 @@ on its next frame). Bandwidth: the bytes the server sent on each page's websocke
 `ss -ti`, bytes acknowledged). The pipeline rate
 is the session's frames per second of wall-clock time: with no browser, with N stalled websocket
 clients that never read, and with N browsers connected.
+
+Per page it also reports the main thread's long tasks (> 50 ms; `main_thread_long_task_frac` is
+their share of the wall clock) and the 3D canvas's backing size (`canvas_px`; viser lowers the
+pixel ratio when frames are slow). Under software WebGL each 3D frame is one such task: a
+fraction near 1 means the page is bound by drawing, not by the data path (`--hide-3d` shows that).
 """
 
 from __future__ import annotations
@@ -56,6 +61,11 @@ _OBSERVER_JS = """() => {
   // The map itself: viser decodes the map PNG (the only PNG on the page) from a blob URL into
   // a texture. Note when each decode finishes, tagged with the stamp shown when the URL was made.
   window.__slmap = [];
+  // Main-thread tasks over 50 ms (a software-rendered 3D frame blocks the thread this way).
+  window.__sllt = [];
+  new PerformanceObserver((list) => {
+    for (const e of list.getEntries()) window.__sllt.push(e.duration);
+  }).observe({entryTypes: ['longtask']});
   const tags = new Map();
   const createURL = URL.createObjectURL.bind(URL);
   URL.createObjectURL = (obj) => {
@@ -81,6 +91,9 @@ _OBSERVER_JS = """() => {
     },
   });
 }"""
+
+
+_RESET_JS = "() => { window.__sl = []; window.__slmap = []; window.__sllt = []; }"
 
 
 def _tcp_bytes_sent(port: int) -> dict[str, int]:
@@ -218,7 +231,7 @@ def measure(
                 pages.append(page)
             time.sleep(2.0)
             for page in pages:
-                page.evaluate("() => { window.__sl = []; window.__slmap = []; }")
+                page.evaluate(_RESET_JS)
             tcp0 = _tcp_bytes_sent(app.station.port)
             w0 = time.time()
             t2 = time.monotonic()
@@ -235,6 +248,13 @@ def measure(
                 lat = [arr - wall / 1e6 for arr, _seq, wall in rows]
                 maps = page.evaluate("() => window.__slmap")
                 map_lat = [arr - wall / 1e6 for arr, _seq, wall in maps]
+                long_ms = page.evaluate("() => window.__sllt")
+                # the 3D canvas's backing size: viser lowers its pixel ratio when frames are slow
+                canvas = page.evaluate(
+                    "() => [...document.querySelectorAll('canvas')]"
+                    ".map(c => [c.width, c.height]).sort((a, b) => b[0] * b[1] - a[0] * a[1])[0]"
+                    " || null"
+                )
                 clients.append(
                     {
                         "updates": len(rows),
@@ -252,6 +272,10 @@ def measure(
                         if map_lat
                         else None,
                         "mbit_s": None,
+                        "long_tasks": len(long_ms),
+                        "long_task_ms_p50": float(np.median(long_ms)) if long_ms else None,
+                        "main_thread_long_task_frac": sum(long_ms) / 1e3 / (w1 - w0),
+                        "canvas_px": canvas,
                     }
                 )
             for i, nbytes in enumerate(sent):
