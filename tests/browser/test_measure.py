@@ -1,0 +1,37 @@
+"""`python -m webui.measure` in a real browser: the figures it reports are there and coherent
+(no timing thresholds: how fast this machine draws is what the tool measures)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import need
+from webui.demo import demo_choices
+from webui.measure import measure
+from webui.session import DemoSettings
+
+from .conftest import CHROMIUM
+
+pytestmark = pytest.mark.browser
+
+
+def test_measure_reports_rates_latency_bandwidth_and_the_main_thread() -> None:
+    need(Path(CHROMIUM).exists(), f"chromium not found at {CHROMIUM} (apt-get install chromium)")
+    settings = DemoSettings(seed=1, scene=demo_choices()["scene"][0], people=2, segmenter="truth")
+    out = measure(browsers=1, seconds=4.0, settings=settings, chromium=CHROMIUM, stalled=1)
+    assert out["pipeline_hz_no_browser"] > 0 and out["pipeline_hz_with_browsers"] > 0
+    assert out["pipeline_hz_with_stalled_clients"] > 0
+    assert out["stalled_clients_connected"] >= 1  # the never-reading client was a viser client
+    (c,) = out["clients"]
+    assert c["updates"] > 0 and c["update_hz"] > 0
+    # arrival minus the pipeline's wall clock, on the same machine clock: positive
+    assert c["latency_ms_p50"] > 0 and c["latency_ms_p95"] >= c["latency_ms_p50"]
+    assert c["map_decoded"] > 0 and c["map_decoded_ms_p50"] > 0
+    assert c["mbit_s"] is not None and c["mbit_s"] > 0
+    # long tasks are the ones over 50 ms; none at all only on a page that draws fast
+    assert c["long_tasks"] == 0 or c["long_task_ms_p50"] > 50
+    assert (c["long_tasks"] == 0) == (c["main_thread_long_task_frac"] == 0)
+    w, h = c["canvas_px"]
+    assert w > 0 and h > 0
