@@ -39,6 +39,7 @@ __all__ = [
     "decay_unobserved",
     "filtered_classes",
     "fuse_observed",
+    "known_bounds",
 ]
 
 F32 = npt.NDArray[np.float32]
@@ -117,6 +118,23 @@ def filtered_classes(values: npt.ArrayLike, *, threshold: float) -> npt.NDArray[
     out = np.where(best >= threshold, cls, np.uint8(UNKNOWN)).astype(np.uint8)
     out[person_wins] = PERSON
     return out
+
+
+def known_bounds(classes: npt.ArrayLike, *, block: int = 1) -> tuple[int, int, int, int] | None:
+    """Rows r0:r1 and columns c0:c1 holding every known (not UNKNOWN) cell of a class map,
+    widened outwards to whole `block`s and clipped to the map; None when nothing is known."""
+    if block < 1:
+        raise ValueError("known_bounds: block must be >= 1")
+    known = np.asarray(classes) != UNKNOWN
+    rows = np.flatnonzero(known.any(axis=1))
+    if len(rows) == 0:
+        return None
+    cols = np.flatnonzero(known.any(axis=0))
+    n_rows, n_cols = known.shape
+    r0, c0 = (int(rows[0]) // block) * block, (int(cols[0]) // block) * block
+    r1 = min(n_rows, -(-(int(rows[-1]) + 1) // block) * block)
+    c1 = min(n_cols, -(-(int(cols[-1]) + 1) // block) * block)
+    return r0, r1, c0, c1
 
 
 @dataclass(frozen=True, slots=True)

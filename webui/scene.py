@@ -13,14 +13,15 @@ import numpy as np
 import numpy.typing as npt
 import viser
 
-from safeland.classes import UNKNOWN, colorize
+from safeland.classes import colorize
 from safeland.decision import CommandKind
 from safeland.geometry import quat_from_rot
+from safeland.mapping import known_bounds
 from safeland.spots import LandingSpot
 
 from .snapshot import Snapshot
 
-__all__ = ["SceneLayers", "grid_segments", "known_window", "map_rgba", "ring_segments"]
+__all__ = ["SceneLayers", "grid_segments", "map_rgba", "ring_segments"]
 
 _RING_COLORS = {
     "selected": (255, 215, 0),
@@ -34,6 +35,9 @@ _GRID_SIZE_M = 200.0
 _GRID_CELL_M = 5.0
 _GRID_COLOR = (200, 200, 200)
 _GRID_BELOW_M = 0.05
+#: the map is drawn over its known cells only, widened to whole blocks so the drawn size changes
+#: now and then; UNKNOWN cells outside would be transparent pixels a software renderer still shades
+_MAP_BLOCK = 32
 
 
 #: class id -> RGBA packed in one uint32 (a one-gather lookup, ~4x faster than an RGBA gather)
@@ -46,25 +50,6 @@ def map_rgba(classes: npt.NDArray[np.uint8]) -> npt.NDArray[np.uint8]:
     """Exact class colours, UNKNOWN transparent, rows flipped so north is the image top."""
     ids = np.asarray(classes, dtype=np.uint8)[::-1]
     return np.ascontiguousarray(_LUT_RGBA32[ids]).view(np.uint8).reshape(*ids.shape, 4)
-
-
-def known_window(
-    classes: npt.NDArray[np.uint8], block: int = 32
-) -> tuple[int, int, int, int] | None:
-    """Rows r0:r1 and columns c0:c1 holding every known (not UNKNOWN) cell, widened outwards to
-    whole `block`s (clipped to the map) so the window changes size only now and then; None when
-    nothing is known. The page draws only this window: the rest would be transparent pixels that
-    a software renderer still pays for."""
-    known = np.asarray(classes) != UNKNOWN
-    rows = np.flatnonzero(known.any(axis=1))
-    if len(rows) == 0:
-        return None
-    cols = np.flatnonzero(known.any(axis=0))
-    n_rows, n_cols = known.shape
-    r0, c0 = (int(rows[0]) // block) * block, (int(cols[0]) // block) * block
-    r1 = min(n_rows, -(-(int(rows[-1]) + 1) // block) * block)
-    c1 = min(n_cols, -(-(int(cols[-1]) + 1) // block) * block)
-    return r0, r1, c0, c1
 
 
 def grid_segments(size_m: float, cell_m: float, piece_m: float = 50.0) -> npt.NDArray[np.float32]:
@@ -81,7 +66,7 @@ def grid_segments(size_m: float, cell_m: float, piece_m: float = 50.0) -> npt.ND
     ticks = np.arange(-half, half + cell_m / 2, cell_m)
     cuts = np.linspace(-half, half, int(math.ceil(size_m / piece_m - 1e-9)) + 1)
     a, b = np.meshgrid(ticks, cuts[:-1], indexing="ij")  # line position, piece start
-    _, b1 = np.meshgrid(ticks, cuts[1:], indexing="ij")
+    b1 = np.broadcast_to(cuts[1:], a.shape)  # piece end
     n = a.size
     out = np.zeros((2 * n, 2, 3), dtype=np.float32)
     out[:n, :, 0] = a.reshape(-1, 1)  # lines of constant x
@@ -184,7 +169,7 @@ class SceneLayers:
         changed = self._map_classes is None or not np.array_equal(self._map_classes, s.map_classes)
         self._map_classes = s.map_classes
         if changed:
-            self._map_window = known_window(s.map_classes)
+            self._map_window = known_bounds(s.map_classes, block=_MAP_BLOCK)
         win = self._map_window
         if win is None:
             if self.map is not None:

@@ -46,6 +46,7 @@ import numpy.typing as npt
 from ..classes import PALETTE_RGB, UNKNOWN
 from ..errors import RecordingError
 from ..geometry import enu_flu_to_ned_frd, quat_from_rot, rot_from_euler
+from ..mapping import known_bounds
 from .types import msgdef_text, writer_typestore
 
 if TYPE_CHECKING:
@@ -454,13 +455,7 @@ class Recorder:
         """The filtered map cropped to its known cells: class id + RGBA per cell."""
         T = self._ts.types
         classes = np.asarray(snap.classes)
-        known = classes != UNKNOWN
-        if known.any():
-            rows = np.flatnonzero(known.any(axis=1))
-            cols = np.flatnonzero(known.any(axis=0))
-            r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
-        else:
-            r0, r1, c0, c1 = 0, 1, 0, 1
+        r0, r1, c0, c1 = known_bounds(classes) or (0, 1, 0, 1)
         crop = classes[r0:r1, c0:c1]
         h, w = crop.shape
         cells = np.zeros((h, w, 5), dtype=np.uint8)

@@ -7,9 +7,10 @@ import pytest
 
 from safeland.classes import PALETTE_RGB, UNKNOWN, Cls, colorize
 from safeland.errors import ConfigError
+from safeland.mapping import known_bounds
 from webui.app import check_bind_host, is_loopback
 from webui.gate import OperatorGate, generate_pin
-from webui.scene import grid_segments, known_window, map_rgba, ring_segments
+from webui.scene import grid_segments, map_rgba, ring_segments
 
 
 def test_gate_unlocks_only_with_the_pin_and_per_client() -> None:
@@ -105,15 +106,15 @@ def test_grid_segments_span_the_square_every_cell_in_pieces() -> None:
 
 def test_known_window_covers_every_known_cell_in_whole_blocks() -> None:
     classes = np.full((100, 120), UNKNOWN, dtype=np.uint8)
-    assert known_window(classes) is None
+    assert known_bounds(classes) is None
     classes[40, 50] = int(Cls.GRASS)
     classes[70, 90] = int(Cls.ROAD)
-    r0, r1, c0, c1 = known_window(classes, block=16)  # type: ignore[misc]
+    r0, r1, c0, c1 = known_bounds(classes, block=16)  # type: ignore[misc]
     assert (r0, r1, c0, c1) == (32, 80, 48, 96)
     win = classes[r0:r1, c0:c1]
     assert (win != UNKNOWN).sum() == (classes != UNKNOWN).sum()  # nothing known left out
     classes[99, 119] = int(Cls.GRASS)  # at the far corner: clipped to the map, not past it
-    assert known_window(classes, block=16) == (32, 100, 48, 120)
+    assert known_bounds(classes, block=16) == (32, 100, 48, 120)
 
 
 def test_map_layer_draws_only_the_known_window_where_it_lies() -> None:
