@@ -10,7 +10,8 @@ The tree, top to bottom (a Sequence of bookkeeping nodes, then a Selector of mod
       Read telemetry       latest pose / AGL / frame time into the blackboard
       Operator queue       drain operator commands; accept or refuse each with a reason
       Watchdogs            stale perception (> 1 s), invalid AGL or pose -> failsafe
-      Monitor zone         every new frame: re-validate the spot (abort / pause / resume)
+      Monitor zone         every new frame: re-validate the spot (abort / pause / resume);
+                           below the guard altitude a person in the guard ring pauses too
       Decide (Selector)
         Landing            committed at 2 m: land, no more decisions
         Failsafe           hold position while a watchdog trips
@@ -66,6 +67,8 @@ class FlightState:
     pause_start_ns: int | None = None
     #: pause time spent at the current spot (the 5 s budget covers repeated pauses)
     pause_used_ns: int = 0
+    #: the pause is for a person in the guard ring only (nobody seen in the zone itself)
+    pause_guard: bool = False
     clear_frames: int = 0
     aborting: bool = False
     abort_target: tuple[float, float, float] | None = None
@@ -324,7 +327,7 @@ class LandingTree:
         self._set_phase(Phase.APPROACH)
         self._event(kind, reason, spot=spot.to_json(), source=source)
 
-    def _abort(self, reason: str, *, source: str = "pipeline") -> None:
+    def _abort(self, reason: str, *, source: str = "pipeline", guard: bool = False) -> None:
         st, tk = self.state, self._tick_ctx
         spot = st.spot
         if spot is not None:
@@ -342,6 +345,7 @@ class LandingTree:
             source=source,
             agl_m=tk.inp.agl_m,
             phase=st.phase.value,
+            guard=guard,
         )
         st.spot, st.spot_source, st.override = None, "", False
         st.pause_start_ns, st.clear_frames = None, 0
@@ -353,6 +357,7 @@ class LandingTree:
         st = self.state
         st.pause_start_ns = self._tick_ctx.stamp_ns
         st.clear_frames = 0
+        st.pause_guard = not zc.has_dynamic
         self._set_phase(Phase.PAUSED)
         self._event(
             "pause",
@@ -360,6 +365,8 @@ class LandingTree:
             spot=self._spot_json(st.spot),
             source="pipeline",
             agl_m=self._tick_ctx.inp.agl_m,
+            guard=not zc.has_dynamic,
+            nearest_m=None if zc.nearest_dynamic_m is None else round(zc.nearest_dynamic_m, 2),
         )
 
     def _pause_elapsed_ns(self) -> int:
@@ -412,26 +419,34 @@ class LandingTree:
             return Status.SUCCESS
         agl = tk.inp.agl_m
         assert agl is not None  # the watchdog trips without it
+        guard = (
+            st.phase in (Phase.DESCEND, Phase.PAUSED)
+            and self.bcfg.guard_m > 0.0
+            and agl < self.bcfg.guard_altitude_m
+        )
         if st.phase is Phase.PAUSED and self._pause_elapsed_ns() >= int(self.bcfg.pause_s * _NS):
-            if tk.inp.perceived and not tk.zone(st.spot.x_m, st.spot.y_m).has_dynamic:
+            if tk.inp.perceived and not _blocked(tk.zone(st.spot.x_m, st.spot.y_m, guard=guard)):
                 pass  # cleared on this very frame: resume below
             else:
-                self._abort(f"zone not clear after {self.bcfg.pause_s:g} s")
+                self._abort(f"zone not clear after {self.bcfg.pause_s:g} s", guard=st.pause_guard)
                 return Status.SUCCESS
         if not tk.inp.perceived or st.op_pause:
             return Status.SUCCESS
-        zc = tk.zone(st.spot.x_m, st.spot.y_m)
+        zc = tk.zone(st.spot.x_m, st.spot.y_m, guard=guard)
         if not zc.in_map:
             return Status.SUCCESS
+        high = agl >= self.bcfg.min_radius_altitude_m
         if st.phase in (Phase.APPROACH, Phase.DESCEND):
-            if agl >= self.bcfg.min_radius_altitude_m:
-                if zc.has_dynamic or zc.has_unsafe:
-                    self._abort(zc.reason())
-            elif zc.has_dynamic and st.phase is Phase.DESCEND:
+            if high and (zc.has_dynamic or zc.has_unsafe):
+                self._abort(zc.reason())
+            elif st.phase is Phase.DESCEND and _blocked(zc):
                 self._pause(zc)
         elif st.phase is Phase.PAUSED:
-            if zc.has_dynamic:
+            if high and (zc.has_dynamic or zc.has_unsafe):
+                self._abort(zc.reason())  # the guard paused high up; now it is in the zone
+            elif _blocked(zc):
                 st.clear_frames = 0
+                st.pause_guard = st.pause_guard and not zc.has_dynamic
             else:
                 st.clear_frames += 1
                 if st.clear_frames >= self.resume_clear_frames:
@@ -604,12 +619,18 @@ class LandingTree:
             return Status.RUNNING
         return Status.SUCCESS
 
+    def _guarded(self, spot: LandingSpot) -> bool:
+        """A person in the spot's guard ring: choosing it would only pause the descent later."""
+        if self.bcfg.guard_m <= 0.0:
+            return False
+        return self._tick_ctx.zone(spot.x_m, spot.y_m, guard=True).has_dynamic_near
+
     def _candidates(self) -> list[LandingSpot]:
         tk = self._tick_ctx
         return [
             c
             for c in tk.inp.candidates
-            if not tk.inp.history.is_rejected(c.x_m, c.y_m, tk.stamp_ns)
+            if not tk.inp.history.is_rejected(c.x_m, c.y_m, tk.stamp_ns) and not self._guarded(c)
         ]
 
     def _best_in_view(self) -> LandingSpot | None:
@@ -634,7 +655,7 @@ class LandingTree:
             s = e.spot
             if e.sightings <= 0 or not e.available(tk.stamp_ns):
                 continue
-            if hist.is_rejected(s.x_m, s.y_m, tk.stamp_ns):
+            if hist.is_rejected(s.x_m, s.y_m, tk.stamp_ns) or self._guarded(s):
                 continue
             d = s.distance_to(xyz[0], xyz[1]) if xyz is not None else 0.0
             key = (round(s.clearance_m, 6), -rank.get(s.cls, 99), -d)
@@ -744,6 +765,11 @@ class LandingTree:
             xyz[0] + lead * math.cos(heading), xyz[1] + lead * math.sin(heading), max(xyz[2], zs)
         )
         return Status.RUNNING
+
+
+def _blocked(zc: ZoneCheck) -> bool:
+    """A dynamic obstacle in the zone, or a person in the guard ring (when it was checked)."""
+    return zc.has_dynamic or zc.has_dynamic_near
 
 
 def _preorder(node: py_trees.behaviour.Behaviour) -> Iterator[py_trees.behaviour.Behaviour]:

@@ -162,6 +162,14 @@ class BehaviorConfig:
     waypoint_tolerance_m: float = 0.5
     #: horizontal speed while searching with no candidate
     search_speed_m_s: float = 3.0
+    #: below this height a person within r_safe + guard_m of the spot pauses the descent (beyond
+    #: the paper): a nadir camera stops seeing the whole zone at about 7 m, so someone walking in
+    #: during the last seconds would be seen by nobody
+    guard_altitude_m: float = 10.0
+    #: width of that guard ring around the zone; 0 turns the guard off (the paper's rule)
+    guard_m: float = 6.0
+    #: the classes the guard ring watches (things that walk in on their own)
+    guard_classes: tuple[str, ...] = ("person", "animal")
 
     def __post_init__(self) -> None:
         for n in (
@@ -172,12 +180,22 @@ class BehaviorConfig:
             "stale_perception_s",
             "waypoint_tolerance_m",
             "search_speed_m_s",
+            "guard_altitude_m",
         ):
             _positive("behavior", n, getattr(self, n))
         if not (self.landing_altitude_m < self.min_radius_altitude_m < self.search_altitude_m):
             raise ConfigError(
                 "behavior.min_radius_altitude_m: need landing < min_radius < search altitude"
             )
+        g = self.guard_m
+        if not (isinstance(g, (int, float)) and math.isfinite(g) and g >= 0.0):
+            raise ConfigError(f"behavior.guard_m: must be a number >= 0, got {g!r}")
+        if not self.guard_altitude_m > self.landing_altitude_m:
+            raise ConfigError(
+                "behavior.guard_altitude_m: must be above the landing altitude, "
+                f"got {self.guard_altitude_m!r}"
+            )
+        _class_names("behavior", "guard_classes", self.guard_classes)
 
 
 @dataclass(frozen=True, slots=True)

@@ -152,7 +152,7 @@ class Behavior(Protocol):
 class ZoneChecker(Protocol):
     """Checks the landing zone around a point on the latest map."""
 
-    def __call__(self, x_m: float, y_m: float) -> ZoneCheck: ...
+    def __call__(self, x_m: float, y_m: float, *, guard: bool = False) -> ZoneCheck: ...
 
 
 class PerceptionOnly:
@@ -187,6 +187,7 @@ class LandingPipeline:
             class_id(n) for n in self.config.spots.safe_classes
         )
         self.history = SpotHistory(merge_radius_m=self.config.spots.r_safe_m)
+        self._guard_classes = tuple(class_id(n) for n in self.config.behavior.guard_classes)
         self._snapshot: MapSnapshot | None = None
         self._last_pose: npt.NDArray[np.float64] | None = None
         self._last_agl: float | None = None
@@ -196,16 +197,22 @@ class LandingPipeline:
         """The latest filtered map."""
         return self._snapshot
 
-    def check_zone(self, x_m: float, y_m: float) -> ZoneCheck:
-        """The zone checks on the latest map (unsafe observed cells; dynamic obstacles)."""
+    def check_zone(self, x_m: float, y_m: float, *, guard: bool = False) -> ZoneCheck:
+        """The zone checks on the latest map (unsafe observed cells; dynamic obstacles).
+
+        `guard` also looks for people in the ring `behavior.guard_m` wide around the zone.
+        """
         if self._snapshot is None:
             return ZoneCheck(0, 0, 0, in_map=False)
+        b = self.config.behavior
         return check_zone(
             self._snapshot,
             x_m,
             y_m,
             r_safe_m=self.config.spots.r_safe_m,
             safe_classes=self.safe_classes,
+            near_m=b.guard_m if guard else 0.0,
+            near_classes=self._guard_classes if guard else (),
         )
 
     def segment(self, frame: Frame) -> Segmentation:

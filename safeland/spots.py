@@ -150,6 +150,11 @@ class ZoneCheck:
         dynamic_cells: cells in the zone whose class is a dynamic obstacle.
         unknown_cells: cells in the zone still UNKNOWN (they do not invalidate a spot).
         in_map: False when the zone is not inside the map at all.
+        near_dynamic_cells: cells of the guarded classes (people) in the ring from r_safe out to
+            r_safe + near_m (0 when no ring was asked for).
+        nearest_dynamic_m: distance from the spot to the nearest dynamic-obstacle cell in the
+            zone, or guarded cell in the ring; None when there is none.
+        nearest_dynamic_class: that nearest cell's class.
     """
 
     unsafe_cells: int
@@ -157,11 +162,19 @@ class ZoneCheck:
     unknown_cells: int
     in_map: bool
     dynamic_class: int | None = None
+    near_dynamic_cells: int = 0
+    nearest_dynamic_m: float | None = None
+    nearest_dynamic_class: int | None = None
 
     @property
     def has_dynamic(self) -> bool:
         """A dynamic obstacle (person, animal, bicycle, vehicle, drone) is in the zone."""
         return self.dynamic_cells > 0
+
+    @property
+    def has_dynamic_near(self) -> bool:
+        """A guarded obstacle (a person) is in the ring just outside the zone."""
+        return self.near_dynamic_cells > 0
 
     @property
     def has_unsafe(self) -> bool:
@@ -175,6 +188,10 @@ class ZoneCheck:
             return f"{name} in the landing zone ({self.dynamic_cells} cells)"
         if self.has_unsafe:
             return f"unsafe ground in the landing zone ({self.unsafe_cells} cells)"
+        if self.has_dynamic_near and self.nearest_dynamic_m is not None:
+            c = self.nearest_dynamic_class
+            name = CLASS_NAMES[c] if c is not None else "obstacle"
+            return f"{name} {self.nearest_dynamic_m:.1f} m from the landing spot (guard ring)"
         return ""
 
 
@@ -186,11 +203,21 @@ def check_zone(
     r_safe_m: float,
     safe_classes: Sequence[int],
     dynamic_classes: Sequence[int] = DYNAMIC_CLASSES,
+    near_m: float = 0.0,
+    near_classes: Sequence[int] = (),
 ) -> ZoneCheck:
-    """Count unsafe, dynamic and unknown cells whose centres lie within r_safe of (x, y)."""
+    """Count unsafe, dynamic and unknown cells whose centres lie within r_safe of (x, y).
+
+    With `near_m > 0` also count the cells of `near_classes` (people) in the ring from r_safe
+    out to r_safe + near_m: people close enough to walk in during the final descent, when the
+    camera no longer sees the whole zone.
+    """
+    if not (near_m >= 0.0 and math.isfinite(near_m)):
+        raise ValueError(f"check_zone: near_m must be finite and >= 0, got {near_m!r}")
     n_rows, n_cols = snapshot.classes.shape
     cell = snapshot.cell_m
-    rad = int(math.ceil(r_safe_m / cell)) + 1
+    r_out_m = r_safe_m + near_m
+    rad = int(math.ceil(r_out_m / cell)) + 1
     rc, cc = snapshot.cell_of(x_m, y_m)
     r0, r1 = max(rc - rad, 0), min(rc + rad + 1, n_rows)
     c0, c1 = max(cc - rad, 0), min(cc + rad + 1, n_cols)
@@ -199,21 +226,38 @@ def check_zone(
     block = snapshot.classes[r0:r1, c0:c1]
     ys = snapshot.origin_xy_m[1] + (np.arange(r0, r1) + 0.5) * cell - y_m
     xs = snapshot.origin_xy_m[0] + (np.arange(c0, c1) + 0.5) * cell - x_m
-    disc = (ys[:, None] ** 2 + xs[None, :] ** 2) <= r_safe_m * r_safe_m
+    d2 = ys[:, None] ** 2 + xs[None, :] ** 2
+    disc = d2 <= r_safe_m * r_safe_m
+    dyn_ids = np.asarray(dynamic_classes, dtype=np.uint8)
     vals = block[disc]
     known = vals != UNKNOWN
-    dyn = np.isin(vals, np.asarray(dynamic_classes, dtype=np.uint8))
+    dyn = np.isin(vals, dyn_ids)
     unsafe = known & ~np.isin(vals, np.asarray(safe_classes, dtype=np.uint8))
     dyn_cls = None
     if dyn.any():
         ids, counts = np.unique(vals[dyn], return_counts=True)
         dyn_cls = int(ids[np.argmax(counts)])
+    near_cells, nearest_m, nearest_cls = 0, None, None
+    dyn_all = disc & np.isin(block, dyn_ids)
+    if near_m > 0.0 and len(near_classes):
+        watched = np.isin(block, np.asarray(near_classes, dtype=np.uint8))
+        ring = (d2 <= r_out_m * r_out_m) & ~disc & watched
+        near_cells = int(ring.sum())
+        dyn_all |= ring
+    if dyn_all.any():
+        d2_dyn = np.where(dyn_all, d2, np.inf)
+        k = int(np.argmin(d2_dyn))
+        nearest_m = float(math.sqrt(float(d2_dyn.flat[k])))
+        nearest_cls = int(block.flat[k])
     return ZoneCheck(
         unsafe_cells=int(unsafe.sum()),
         dynamic_cells=int(dyn.sum()),
         unknown_cells=int((~known).sum()),
         in_map=True,
         dynamic_class=dyn_cls,
+        near_dynamic_cells=near_cells,
+        nearest_dynamic_m=nearest_m,
+        nearest_dynamic_class=nearest_cls,
     )
 
 

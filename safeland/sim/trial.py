@@ -140,9 +140,17 @@ class _Intrusion:
 class TruthMonitor:
     """Intrusions, interventions and their causes from ground truth (DESIGN step 7)."""
 
-    def __init__(self, world: World, *, r_safe_m: float, safe_classes: tuple[int, ...]) -> None:
+    def __init__(
+        self,
+        world: World,
+        *,
+        r_safe_m: float,
+        safe_classes: tuple[int, ...],
+        guard_m: float = 0.0,
+    ) -> None:
         self.world = world
         self.r_safe_m = r_safe_m
+        self.guard_m = guard_m
         self.safe_classes = safe_classes
         self.intrusions: list[_Intrusion] = []
         self._open: dict[int, _Intrusion] = {}
@@ -252,8 +260,11 @@ class TruthMonitor:
             if "x_m" in spot_d:
                 sx, sy = float(spot_d["x_m"]), float(spot_d["y_m"])
                 near = self._inside(people_xy, (sx, sy), margin=1.0)
+                ring = self._inside(people_xy, (sx, sy), margin=self.guard_m + 1.0)
                 if near.any():
                     cause = "person"
+                elif ev.data.get("guard") and ring.any():
+                    cause = "guard"  # a person really was near: a precaution, not a false alarm
                 else:
                     ground = self.world.disc_classes(sx, sy, self.r_safe_m)
                     if np.isin(ground, np.asarray(self.safe_classes)).all():
@@ -458,7 +469,10 @@ class ClosedLoop:
         self._img_rng = np.random.default_rng([self.seed & 0xFFFFFFFF, 17])
         self.safe_classes = tuple(class_id(n) for n in self.config.spots.safe_classes)
         self.monitor = TruthMonitor(
-            self.world, r_safe_m=self.config.spots.r_safe_m, safe_classes=self.safe_classes
+            self.world,
+            r_safe_m=self.config.spots.r_safe_m,
+            safe_classes=self.safe_classes,
+            guard_m=self.config.behavior.guard_m,
         )
         # integer-nanosecond clocks
         self.dt_ns = int(round(_NS / sc.physics_hz))

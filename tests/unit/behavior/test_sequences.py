@@ -6,9 +6,13 @@ import math
 
 import numpy as np
 
+from safeland.config import SafelandConfig
 from safeland.decision import CommandKind, Phase
 
 from .scenes import F1, F2, descending_below, events_of, make_loop, run_until
+
+#: the paper's tree exactly: no guard ring around the zone
+PAPER = SafelandConfig().with_overrides({"behavior.guard_m": 0.0})
 
 
 def test_spot_found_approach_descend_land() -> None:
@@ -107,7 +111,9 @@ def test_person_at_4m_pauses_and_resumes_when_the_zone_clears() -> None:
 
 
 def test_person_staying_at_4m_aborts_after_5s() -> None:
-    loop = make_loop(fields=[(10.0, 0.0, 16.0)], people=1, altitude_m=20.0)
+    # the paper's rule (guard ring off): the new spot is in the same field, r_safe from the person;
+    # with the default guard it must keep r_safe + guard_m, which test_guard.py covers
+    loop = make_loop(fields=[(10.0, 0.0, 16.0)], people=1, altitude_m=20.0, config=PAPER)
     run_until(loop, descending_below(4.0))
     spot = loop.tree.state.spot
     assert spot is not None

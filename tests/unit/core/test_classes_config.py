@@ -80,6 +80,10 @@ def test_toml_round_trip_and_override(tmp_path):
         ({"map": {"cell_m": "big"}}, "map.cell_m"),
         ({"mapp": {}}, "mapp"),
         ({"behavior": {"landing_altitude_m": 9.0}}, "behavior.min_radius_altitude_m"),
+        ({"behavior": {"guard_m": -1.0}}, "behavior.guard_m"),
+        ({"behavior": {"guard_m": "wide"}}, "behavior.guard_m"),
+        ({"behavior": {"guard_altitude_m": 1.5}}, "behavior.guard_altitude_m"),
+        ({"behavior": {"guard_classes": ["ghost"]}}, "behavior.guard_classes"),
     ],
 )
 def test_bad_config_names_the_key(data, key):

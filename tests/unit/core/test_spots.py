@@ -141,6 +141,33 @@ def test_zone_checks():
     assert not check_zone(snapshot(np.full((400, 400), UNKNOWN)), 500.0, 0.0, **kw).in_map
 
 
+def test_guard_ring_counts_people_just_outside_the_zone_and_nothing_else():
+    snap, (x, y) = disc_map(20.0, centre=(0.0, 0.0))
+    kw = dict(r_safe_m=3.0, safe_classes=SAFE)
+    people = (Cls.PERSON, Cls.ANIMAL)
+    # a person 7 m east: outside the zone, inside a 6 m ring (r_safe + 6 = 9 m), not a 3 m one
+    snap.classes[(np.abs(x - 7.0) < 0.3) & (np.abs(y) < 0.3)] = Cls.PERSON
+    plain = check_zone(snap, 0.0, 0.0, **kw)
+    assert not plain.has_dynamic and not plain.has_dynamic_near and plain.reason() == ""
+    z = check_zone(snap, 0.0, 0.0, near_m=6.0, near_classes=people, **kw)
+    assert not z.has_dynamic and z.has_dynamic_near and z.near_dynamic_cells > 0
+    assert z.nearest_dynamic_m == pytest.approx(7.0, abs=0.4)
+    assert z.nearest_dynamic_class == Cls.PERSON
+    assert z.reason() == f"person {z.nearest_dynamic_m:.1f} m from the landing spot (guard ring)"
+    assert not check_zone(snap, 0.0, 0.0, near_m=3.0, near_classes=people, **kw).has_dynamic_near
+    # the ring only watches the classes it is given: a parked vehicle there is not a walker
+    snap.classes[snap.classes == Cls.PERSON] = Cls.VEHICLE
+    assert not check_zone(snap, 0.0, 0.0, near_m=6.0, near_classes=people, **kw).has_dynamic_near
+    # a person in the zone is reported as in the zone, not as near (the ring starts at r_safe)
+    snap.classes[(np.abs(x - 1.0) < 0.3) & (np.abs(y) < 0.3)] = Cls.PERSON
+    z = check_zone(snap, 0.0, 0.0, near_m=6.0, near_classes=people, **kw)
+    assert z.has_dynamic and not z.has_dynamic_near
+    assert z.nearest_dynamic_m == pytest.approx(1.0, abs=0.4)
+    assert "in the landing zone" in z.reason()
+    with pytest.raises(ValueError, match="near_m"):
+        check_zone(snap, 0.0, 0.0, near_m=-1.0, near_classes=people, **kw)
+
+
 def test_clearance_is_exact_so_ties_and_choices_are_reproducible():
     # OpenCV's float distance differs in its last bits between processes; clearance is snapped
     # to the exact root of an integer squared distance, so symmetric cells tie exactly and the
