@@ -4,11 +4,13 @@ Three flights, each an MCAP written by `safeland.io.recorder.Recorder` (see READ
 
 - clean_landing.mcap: seed 4, two people wandering nowhere near the zone: search, approach,
   descend, land.
-- pause_resume.mcap: a scripted person who waits beside the zone and runs into it once the drone
-  is below 4 m (under the 5 m minimum radius altitude): the descent pauses, the person leaves after
-  a second, the zone clears, the descent resumes and lands.
-- abort_reroute.mcap: seed 0, the simulator's own intruder walks into the zone at about 11 m:
-  abort, climb to the search altitude, reroute to another spot, land.
+- pause_resume.mcap: a scripted person who waits 11 m from the spot (outside the guard ring) and
+  runs into the zone once the drone is below 6.5 m, arriving under the 5 m minimum radius
+  altitude: the descent pauses, the person leaves after a second, the zone clears, the descent
+  resumes and lands.
+- abort_reroute.mcap: seed 15, the simulator's own intruder walks into the zone at about 10 m:
+  abort, climb to the search altitude, reroute (searching: every known spot has the person in its
+  guard ring), a new spot in view, land.
 
 Every run is deterministic (seeded world, people and vehicle), so re-running this script gives the
 same decisions. Flights start at 22 m and record 640 x 480 JPEG (quality 60) at 5 Hz with the map
@@ -161,14 +163,15 @@ def main(argv: list[str] | None = None) -> int:
         if name == "clean_landing":
             r = record(name, seed=4, people=2, out_dir=args.out)
         elif name == "pause_resume":
-            # seed 4 selects the spot (-6.6, -5.4); the person starts 9 m east of it. A slow final
-            # descent (0.6 m/s) keeps the pause's overshoot small: every cell where the person
-            # was seen stays in view, so the zone can clear (see README.md)
-            r = record(
-                name, seed=4, crowd=LowIntruder((2.4, -5.4)), out_dir=args.out, max_v_speed_m_s=0.6
-            )
+            # seed 4 selects the spot (-6.6, -5.4); the person starts 11 m east of it, outside the
+            # guard ring (r_safe + guard_m = 9 m), and runs in from there once the drone is below
+            # 6.5 m, reaching the zone below 5 m. A slow descent (0.6 m/s) keeps the pause's
+            # overshoot small: every cell where the person was seen stays in view, so the zone
+            # can clear (see README.md)
+            crowd = LowIntruder((4.4, -5.4), enter_agl_m=6.5, wait_m=11.0)
+            r = record(name, seed=4, crowd=crowd, out_dir=args.out, max_v_speed_m_s=0.6)
         elif name == "abort_reroute":
-            r = record(name, seed=0, people=1, out_dir=args.out)
+            r = record(name, seed=15, people=1, out_dir=args.out)
         else:
             print(f"unknown replay {name!r}", file=sys.stderr)
             return 2

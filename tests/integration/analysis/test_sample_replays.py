@@ -98,16 +98,23 @@ def test_pause_resume_intrusion_matches_the_recording(
     assert "resume" in html and f"{it['latency_s']:.3f} s" in html
 
 
-def test_abort_reroute_is_a_pre_emptive_abort(
+def test_abort_reroute_times_the_intrusion_that_caused_the_abort(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    html, m = _report(tmp_path, _replay("abort_reroute.mcap"), capsys)
-    # the tree aborted while the intruder's centre was still just outside r_safe (its cells were
-    # inside): no intrusion to time, and not a false positive either
+    path = _replay("abort_reroute.mcap")
+    html, m = _report(tmp_path, path, capsys)
+    events, people, _ = _read(path)
+    aborts = [e for e in events if e["kind"] == "abort" and e.get("source") != "operator"]
+    assert len(aborts) == 1
     assert m["outcome"] == "landed"
     assert m["false_positives"] == [] and m["false_negatives"] == []
-    assert "person near the zone (pre-emptive)" in html
-    assert "reroute" in html
+    # the intruder crossed r_safe at about 10 m AGL and the very next frame aborted
+    (it,) = m["intrusions"]
+    assert it["response"] == "abort"
+    t_start = min(s for s, _ in people)
+    assert it["t_s"] + it["latency_s"] <= (aborts[0]["stamp_ns"] - t_start) / 1e9 + 0.25
+    assert 0.0 < it["latency_s"] <= 0.2 + 0.05  # one 5 Hz frame plus the compute time
+    assert "reroute" in html and f"{it['latency_s']:.3f} s" in html
 
 
 def test_clean_landing_reports_nothing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -18,8 +18,8 @@ from safeland.sim.segmenters import SimTruthSegmenter
 from safeland.sim.trial import ClosedLoop, TrialResult
 
 
-def _config() -> SafelandConfig:
-    return config_from_dict({"camera": {"width_px": 320, "height_px": 240}})
+def _config(**behavior: float) -> SafelandConfig:
+    return config_from_dict({"camera": {"width_px": 320, "height_px": 240}, "behavior": behavior})
 
 
 class LowBlob:
@@ -47,9 +47,9 @@ class LowBlob:
         return Segmentation(probs, seg.camera)
 
 
-def _record(path: Path, **kw: object) -> TrialResult:
+def _record(path: Path, config: SafelandConfig | None = None, **kw: object) -> TrialResult:
     with Recorder(path) as rec:
-        loop = ClosedLoop(_config(), altitude_m=20.0, perception_hz=5.0, sink=rec, **kw)  # type: ignore[arg-type]
+        loop = ClosedLoop(config or _config(), altitude_m=20.0, perception_hz=5.0, sink=rec, **kw)  # type: ignore[arg-type]
         try:
             return loop.run()
         finally:
@@ -58,7 +58,9 @@ def _record(path: Path, **kw: object) -> TrialResult:
 
 def test_intrusion_latency_agrees_with_the_truth_monitor(tmp_path: Path) -> None:
     path = tmp_path / "intruder.mcap"
-    res = _record(path, seed=2, people=4)  # the seed's intruder walks into the zone mid-descent
+    # the seed's intruder walks into the zone mid-descent; with the guard ring (default) the tree
+    # pauses before they cross r_safe (pre-empted, latency 0), so the paper's tree is used here
+    res = _record(path, _config(guard_m=0.0), seed=2, people=4)
     # the monitor's intrusions whose person entered the guarded zone and got an intervention
     entered = [
         i
