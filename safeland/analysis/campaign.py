@@ -62,6 +62,8 @@ class CampaignMetrics:
     end_to_end_hz: float | None
     wall_s: float | None
     rows: list[dict[str, Any]] = field(default_factory=list)
+    #: pauses / aborts for a person really in the guard ring around the zone (not false positives)
+    guard_interventions: int = 0
 
     def latency_stats(self, entered: bool = False) -> dict[str, float | int | None]:
         """n, p50, p95, max and the share under one second (all, or entered-only)."""
@@ -104,6 +106,7 @@ class CampaignMetrics:
                 k: (round(v, 3) if v is not None else None) for k, v in self.time_stats().items()
             },
             "outcomes": self.outcomes,
+            "guard_interventions": self.guard_interventions,
             "end_to_end_hz": self.end_to_end_hz,
         }
 
@@ -170,7 +173,7 @@ def campaign_metrics(results: dict[str, Any]) -> CampaignMetrics:
     ttl: list[float] = []
     fps: list[int] = []
     rows = []
-    unsafe = fneg = 0
+    unsafe = fneg = guard = 0
     rates = []
     for t in trials:
         out = str(t.get("outcome", "?"))
@@ -190,6 +193,11 @@ def campaign_metrics(results: dict[str, Any]) -> CampaignMetrics:
             ttl.append(tt)
         fp = _fp_of(t)
         fps.append(fp)
+        guard += sum(
+            1
+            for iv in t.get("interventions") or ()
+            if isinstance(iv, dict) and iv.get("cause") == "guard"
+        )
         unsafe += int(out == "unsafe_landing" or bool(t.get("unsafe_landing", False)))
         fneg += _count(t.get("false_negatives", 0))
         r = _num(t.get("end_to_end_hz"))
@@ -246,6 +254,7 @@ def campaign_metrics(results: dict[str, Any]) -> CampaignMetrics:
         end_to_end_hz=e2e,
         wall_s=_num(agg.get("wall_s")),
         rows=rows,
+        guard_interventions=guard if trials else _count(agg.get("guard_interventions", 0)),
     )
 
 
@@ -260,6 +269,8 @@ def campaign_report_html(name: str, c: CampaignMetrics) -> str:
         ("latency p95", fmt(ls["p95"], "s")),
         ("time to land p50", fmt(ts["p50"], "s", 1)),
         ("false-positive interventions", str(c.false_positive_interventions)),
+        ("guard-ring interventions", str(c.guard_interventions)),
+        ("timeouts", str(c.outcomes.get("timeout", 0))),
         ("false negatives", str(c.false_negatives)),
     ]
     body = f"<h1>SafeLand campaign report</h1><div class='sub'>{escape(name)}</div>"

@@ -97,6 +97,9 @@ def _results(tmp_path: Path) -> Path:
         _trial(2, 10, "unsafe", [1.4], 60.0, 0),
         _trial(3, 3, "timeout", [], None, 2),
     ]
+    trials[1]["interventions"].append(
+        {"t_s": 9.0, "kind": "pause", "reason": "g", "cause": "guard", "agl_m": 9.9}
+    )
     agg = {
         "trials": 4,
         "success_rate": 0.5,
@@ -120,6 +123,7 @@ def test_campaign_figures_from_trials(tmp_path: Path) -> None:
     assert (10, 1.4) in c.latency_people
     assert c.time_to_land_s == [41.0, 55.5]  # successful trials only
     assert c.false_positive_interventions == 3
+    assert c.guard_interventions == 1  # trial 1's second intervention
     st = c.latency_stats()
     assert st["max"] == pytest.approx(1.4) and st["under_1s"] == pytest.approx(0.75)
     assert c.end_to_end_hz == pytest.approx(40.0)
@@ -128,6 +132,8 @@ def test_campaign_figures_from_trials(tmp_path: Path) -> None:
     html = campaign_report_html("RESULTS.json", c)
     assert "200/200" in html and "95%" in html and "1.3-3.2 Hz" in html
     assert "2/4 (50.0%)" in html
+    assert re.search(r"<div class='v'>1</div><div class='k'>guard-ring interventions</div>", html)
+    assert re.search(r"<div class='v'>1</div><div class='k'>timeouts</div>", html)
     assert html.count("<svg") >= 4
     assert not re.search(r"(src|href)\s*=\s*['\"]?https?:", html)
 
