@@ -365,7 +365,7 @@ class LandingTree:
             spot=self._spot_json(st.spot),
             source="pipeline",
             agl_m=self._tick_ctx.inp.agl_m,
-            guard=not zc.has_dynamic,
+            guard=st.pause_guard,
             nearest_m=None if zc.nearest_dynamic_m is None else round(zc.nearest_dynamic_m, 2),
         )
 
@@ -424,15 +424,16 @@ class LandingTree:
             and self.bcfg.guard_m > 0.0
             and agl < self.bcfg.guard_altitude_m
         )
+        # one zone check per frame (none on telemetry ticks: the map only changes with a frame)
+        zc = tk.zone(st.spot.x_m, st.spot.y_m, guard=guard) if tk.inp.perceived else None
         if st.phase is Phase.PAUSED and self._pause_elapsed_ns() >= int(self.bcfg.pause_s * _NS):
-            if tk.inp.perceived and not _blocked(tk.zone(st.spot.x_m, st.spot.y_m, guard=guard)):
+            if zc is not None and not _blocked(zc):
                 pass  # cleared on this very frame: resume below
             else:
                 self._abort(f"zone not clear after {self.bcfg.pause_s:g} s", guard=st.pause_guard)
                 return Status.SUCCESS
-        if not tk.inp.perceived or st.op_pause:
+        if zc is None or st.op_pause:
             return Status.SUCCESS
-        zc = tk.zone(st.spot.x_m, st.spot.y_m, guard=guard)
         if not zc.in_map:
             return Status.SUCCESS
         high = agl >= self.bcfg.min_radius_altitude_m

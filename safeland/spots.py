@@ -228,17 +228,16 @@ def check_zone(
     xs = snapshot.origin_xy_m[0] + (np.arange(c0, c1) + 0.5) * cell - x_m
     d2 = ys[:, None] ** 2 + xs[None, :] ** 2
     disc = d2 <= r_safe_m * r_safe_m
-    dyn_ids = np.asarray(dynamic_classes, dtype=np.uint8)
+    dyn_all = disc & np.isin(block, np.asarray(dynamic_classes, dtype=np.uint8))
     vals = block[disc]
     known = vals != UNKNOWN
-    dyn = np.isin(vals, dyn_ids)
+    dyn = dyn_all[disc]
     unsafe = known & ~np.isin(vals, np.asarray(safe_classes, dtype=np.uint8))
     dyn_cls = None
     if dyn.any():
         ids, counts = np.unique(vals[dyn], return_counts=True)
         dyn_cls = int(ids[np.argmax(counts)])
     near_cells, nearest_m, nearest_cls = 0, None, None
-    dyn_all = disc & np.isin(block, dyn_ids)
     if near_m > 0.0 and len(near_classes):
         watched = np.isin(block, np.asarray(near_classes, dtype=np.uint8))
         ring = (d2 <= r_out_m * r_out_m) & ~disc & watched

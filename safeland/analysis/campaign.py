@@ -254,7 +254,9 @@ def campaign_metrics(results: dict[str, Any]) -> CampaignMetrics:
         end_to_end_hz=e2e,
         wall_s=_num(agg.get("wall_s")),
         rows=rows,
-        guard_interventions=guard if trials else _count(agg.get("guard_interventions", 0)),
+        guard_interventions=guard
+        if trials
+        else _count((agg.get("interventions_by_cause") or {}).get("guard", 0)),
     )
 
 

@@ -107,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
         f"({a['success_rate']:.1%})  unsafe landings: {a['unsafe_landings']}  "
         f"false negatives: {a['false_negatives']}  "
         f"false-positive interventions: {a['false_positive_interventions']}  "
-        f"guard-ring interventions: {a.get('guard_interventions', 0)}  "
+        f"guard-ring interventions: {a['interventions_by_cause'].get('guard', 0)}  "
         f"late intrusions: {a['late_intrusions']}  timeouts: {a['outcomes'].get('timeout', 0)}\n"
         f"response latency: n={lat['n']} p50={lat['p50']} p95={lat['p95']} max={lat['max']} s  "
         f"time to land p50={a['time_to_land_s']['p50']} p95={a['time_to_land_s']['p95']} s  "

@@ -190,7 +190,6 @@ def aggregate(trials: Sequence[dict[str, Any]], *, wall_s: float) -> dict[str, A
         "false_negatives_unobserved": sum(int(t["false_negatives_unobserved"]) for t in trials),
         "false_positive_interventions": sum(int(t["false_positive_interventions"]) for t in trials),
         "preempted_interventions": sum(int(t.get("preempted_interventions", 0)) for t in trials),
-        "guard_interventions": sum(1 for iv in interventions if iv["cause"] == "guard"),
         "interventions": len(interventions),
         "interventions_by_cause": {
             c: sum(1 for iv in interventions if iv["cause"] == c)

@@ -260,10 +260,12 @@ class TruthMonitor:
             if "x_m" in spot_d:
                 sx, sy = float(spot_d["x_m"]), float(spot_d["y_m"])
                 near = self._inside(people_xy, (sx, sy), margin=1.0)
-                ring = self._inside(people_xy, (sx, sy), margin=self.guard_m + 1.0)
                 if near.any():
                     cause = "person"
-                elif ev.data.get("guard") and ring.any():
+                elif (
+                    ev.data.get("guard")
+                    and self._inside(people_xy, (sx, sy), margin=self.guard_m + 1.0).any()
+                ):
                     cause = "guard"  # a person really was near: a precaution, not a false alarm
                 else:
                     ground = self.world.disc_classes(sx, sy, self.r_safe_m)
