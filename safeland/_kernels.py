@@ -473,3 +473,29 @@ def block_fractions(ids, factor, dynamic_priority, out):
             else:
                 for k in range(C):
                     out[k, r, c] = cnt[k] * inv
+
+
+@njit(cache=True, nogil=True)
+def track_still(cls_blk, obs_blk, ring_rows, ring_cols, watched, first, last, now_ns, hits):
+    """Follow the cells of the `watched` classes in one footprint block (map coordinates;
+    `ring_rows` / `ring_cols` give their ring indices): an observed hit keeps its first sighting
+    (or starts one) and moves its latest to now. Writes the hits' flat ring indices to `hits`
+    and returns how many."""
+    h, w = cls_blk.shape
+    n = first.shape[1]
+    k = 0
+    for r in range(h):
+        for c in range(w):
+            v = cls_blk[r, c]
+            hit = False
+            for x in watched:
+                hit |= v == x
+            if hit and obs_blk[r, c]:
+                rr = ring_rows[r]
+                cc = ring_cols[c]
+                if first[rr, cc] < 0:
+                    first[rr, cc] = now_ns
+                last[rr, cc] = now_ns
+                hits[k] = rr * n + cc
+                k += 1
+    return k

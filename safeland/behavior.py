@@ -621,10 +621,12 @@ class LandingTree:
         return Status.SUCCESS
 
     def _guarded(self, spot: LandingSpot) -> bool:
-        """A person in the spot's guard ring: choosing it would only pause the descent later."""
-        if self.bcfg.guard_m <= 0.0:
-            return False
-        return self._tick_ctx.zone(spot.x_m, spot.y_m, guard=True).has_dynamic_near
+        """The map already rules the spot out: an obstacle or unsafe cell in its zone (a history
+        entry seen before a person stopped there; Monitor zone would abort on the next tick), or
+        a person in its guard ring (choosing it would only pause the descent later)."""
+        guard = self.bcfg.guard_m > 0.0
+        zc = self._tick_ctx.zone(spot.x_m, spot.y_m, guard=guard)
+        return zc.has_dynamic or zc.has_unsafe or (guard and zc.has_dynamic_near)
 
     def _candidates(self) -> list[LandingSpot]:
         tk = self._tick_ctx

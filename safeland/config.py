@@ -170,6 +170,11 @@ class BehaviorConfig:
     guard_m: float = 6.0
     #: the classes the guard ring watches (things that walk in on their own)
     guard_classes: tuple[str, ...] = ("person", "animal")
+    #: someone the map has seen standing on the same spot for this long is left out of the
+    #: guard ring (inside r_safe they still count): a person who stands still is not walking
+    #: in, and people standing by the only field must not keep the drone in the air for good;
+    #: inf watches everyone
+    guard_still_s: float = 20.0
 
     def __post_init__(self) -> None:
         for n in (
@@ -196,6 +201,9 @@ class BehaviorConfig:
                 f"got {self.guard_altitude_m!r}"
             )
         _class_names("behavior", "guard_classes", self.guard_classes)
+        t = self.guard_still_s
+        if not (isinstance(t, (int, float)) and not math.isnan(t) and t > 0.0):
+            raise ConfigError(f"behavior.guard_still_s: must be a number > 0 (or inf), got {t!r}")
 
 
 @dataclass(frozen=True, slots=True)

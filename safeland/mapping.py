@@ -44,6 +44,10 @@ __all__ = [
 
 F32 = npt.NDArray[np.float32]
 PERSON = int(Cls.PERSON)
+#: the classes whose standing time the map follows (`MapSnapshot.still_s`)
+STILL_CLASSES: tuple[int, ...] = (int(Cls.PERSON), int(Cls.ANIMAL))
+#: a followed cell observed clear for longer than this is dropped (shorter: a missed detection)
+STILL_GRACE_NS = 1_000_000_000
 _EPS = 1e-12
 
 
@@ -181,6 +185,10 @@ class MapSnapshot:
         observed: (N, N) bool, cells updated by the latest frame.
         z_ground_m: ground height of the latest frame.
         stamp_ns: stamp of the latest frame.
+        still_s: (N, N) float32 seconds, for the cells that show a person or an animal: how
+            long the map has seen one standing on that cell (from its first sighting there to
+            its latest; out of view the value stays as last seen); 0 elsewhere. None when the
+            map follows nobody (or the snapshot does not come from a `GroundMap`).
     """
 
     classes: npt.NDArray[np.uint8]
@@ -189,6 +197,7 @@ class MapSnapshot:
     observed: npt.NDArray[np.bool_]
     z_ground_m: float
     stamp_ns: int
+    still_s: npt.NDArray[np.float32] | None = None
 
     def cell_of(self, x_m: float, y_m: float) -> tuple[int, int]:
         """(row, col) of the cell containing a world point (may be outside the map)."""
@@ -231,6 +240,15 @@ class GroundMap:
         self.stamp_ns = 0
         self.observed_cells = 0
         self._lik = np.empty((0, 0, NUM_CLASSES), dtype=np.float32)
+        #: the latest frame's footprint block (map coordinates), for the stillness tracking
+        self._block: tuple[int, int, int, int] | None = None
+        #: ring coordinates: first and latest stamp_ns a person or animal was seen on the cell
+        #: while it went on showing one (first -1: nobody)
+        self._still_first = np.full((n, n), -1, dtype=np.int64)
+        self._still_last = np.zeros((n, n), dtype=np.int64)
+        #: flat ring indices of the followed cells (a superset: entries may have been cleared)
+        self._still_active = np.zeros(0, dtype=np.int64)
+        self._still_frame = 0
 
     # -- registration -------------------------------------------------------------------------
     def origin_for(self, x_m: float, y_m: float) -> tuple[int, int]:
@@ -271,11 +289,13 @@ class GroundMap:
             for a in (self._best, self._person, self._observed):
                 a[:, idx] = 0
             self._last_obs[:, idx] = self.frame_index
+            self._still_first[:, idx] = -1
         else:
             self._values[idx, :, :] = 0.0
             for a in (self._best, self._person, self._observed):
                 a[idx, :] = 0
             self._last_obs[idx, :] = self.frame_index
+            self._still_first[idx, :] = -1
 
     # -- projection + fusion ------------------------------------------------------------------
     def footprint_block(self, obs: Observation) -> tuple[int, int, int, int] | None:
@@ -312,6 +332,7 @@ class GroundMap:
         block = self.footprint_block(obs)
         t2 = perf_counter()
         self.observed_cells = 0
+        self._block = block
         if block is not None:
             self.observed_cells = self._fuse_block(obs, block)
         t3 = perf_counter()
@@ -418,6 +439,9 @@ class GroundMap:
         """The filtered map in map coordinates."""
         i0, j0 = self.origin_ij or (-(self.n // 2), -(self.n // 2))
         classes, observed = self._classify()
+        if self._still_frame != self.frame_index:
+            self._track_still(classes, observed)
+        still_s = self._still_map()
         return MapSnapshot(
             classes=classes,
             origin_xy_m=(i0 * self.cell_m, j0 * self.cell_m),
@@ -425,4 +449,54 @@ class GroundMap:
             observed=observed,
             z_ground_m=self.z_ground_m,
             stamp_ns=self.stamp_ns,
+            still_s=still_s,
         )
+
+    def _track_still(self, classes: npt.NDArray[np.uint8], observed: npt.NDArray[np.bool_]) -> None:
+        """Follow the person and animal cells of the latest frame: a cell keeps its first
+        sighting while it goes on showing one; it is dropped once observed clear for longer than
+        `STILL_GRACE_NS` (a missed detection is not a person walking off) or when it leaves the
+        map. `snapshot()` runs it once per update (the pipeline takes a snapshot every frame)."""
+        self._still_frame = self.frame_index
+        if self._block is None:
+            return
+        i0, j0 = self.origin_ij or (0, 0)
+        now_ns, n = self.stamp_ns, self.n
+        r0, r1, c0, c1 = self._block
+        hits = np.empty((r1 - r0) * (c1 - c0), dtype=np.int64)
+        k = _kernels.track_still(
+            classes[r0:r1, c0:c1],
+            observed[r0:r1, c0:c1],
+            (j0 + np.arange(r0, r1)) % n,
+            (i0 + np.arange(c0, c1)) % n,
+            np.asarray(STILL_CLASSES, dtype=np.uint8),
+            self._still_first,
+            self._still_last,
+            now_ns,
+            hits,
+        )
+        # the followed cells (few): this frame's hits and those still followed from before; drop
+        # those in this footprint observed clear for longer than the grace
+        first, last = self._still_first.reshape(-1), self._still_last.reshape(-1)  # views
+        act = self._still_active
+        act = np.union1d(act[first[act] >= 0], hits[:k])
+        ar, ac = np.divmod(act, n)
+        mr, mc = (ar - j0) % n, (ac - i0) % n
+        drop = (mr >= r0) & (mr < r1) & (mc >= c0) & (mc < c1)
+        drop[drop] = observed[mr[drop], mc[drop]]
+        drop &= now_ns - last[act] > STILL_GRACE_NS
+        first[act[drop]] = -1
+        self._still_active = act[~drop]
+
+    def _still_map(self) -> npt.NDArray[np.float32] | None:
+        """Seconds stood per cell in map coordinates (0 where nobody), None when nobody."""
+        nz = self._still_active
+        nz = nz[self._still_first.reshape(-1)[nz] >= 0]
+        if nz.size == 0:
+            return None
+        i0, j0 = self.origin_ij or (0, 0)
+        rr, cc = np.divmod(nz, self.n)
+        out = np.zeros((self.n, self.n), dtype=np.float32)
+        first, last = self._still_first.ravel()[nz], self._still_last.ravel()[nz]
+        out[(rr - j0) % self.n, (cc - i0) % self.n] = (last - first) / 1e9
+        return out

@@ -205,12 +205,15 @@ def check_zone(
     dynamic_classes: Sequence[int] = DYNAMIC_CLASSES,
     near_m: float = 0.0,
     near_classes: Sequence[int] = (),
+    still_s: float = math.inf,
 ) -> ZoneCheck:
     """Count unsafe, dynamic and unknown cells whose centres lie within r_safe of (x, y).
 
     With `near_m > 0` also count the cells of `near_classes` (people) in the ring from r_safe
     out to r_safe + near_m: people close enough to walk in during the final descent, when the
-    camera no longer sees the whole zone.
+    camera no longer sees the whole zone. A blob of them (8-connected) that holds a cell the map
+    has seen occupied for `still_s` or longer (`MapSnapshot.still_s`) is someone standing still
+    and does not count in the ring; inside r_safe everyone counts.
     """
     if not (near_m >= 0.0 and math.isfinite(near_m)):
         raise ValueError(f"check_zone: near_m must be finite and >= 0, got {near_m!r}")
@@ -241,6 +244,8 @@ def check_zone(
     if near_m > 0.0 and len(near_classes):
         watched = np.isin(block, np.asarray(near_classes, dtype=np.uint8))
         ring = (d2 <= r_out_m * r_out_m) & ~disc & watched
+        if ring.any() and snapshot.still_s is not None and math.isfinite(still_s):
+            ring &= ~_standing(watched, snapshot.still_s[r0:r1, c0:c1] >= still_s)
         near_cells = int(ring.sum())
         dyn_all |= ring
     if dyn_all.any():
@@ -258,6 +263,18 @@ def check_zone(
         nearest_dynamic_m=nearest_m,
         nearest_dynamic_class=nearest_cls,
     )
+
+
+def _standing(
+    watched: npt.NDArray[np.bool_], still: npt.NDArray[np.bool_]
+) -> npt.NDArray[np.bool_]:
+    """The cells of `watched` in blobs (8-connected) that hold a `still` cell."""
+    still = still & watched
+    if not still.any():
+        return still
+    _, labels = cv2.connectedComponents(watched.astype(np.uint8), connectivity=8)
+    keep = np.unique(labels[still])
+    return np.isin(labels, keep[keep > 0])
 
 
 @dataclass(frozen=True, slots=True)

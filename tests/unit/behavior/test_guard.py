@@ -102,3 +102,48 @@ def test_spot_choice_skips_a_spot_with_a_person_in_its_ring() -> None:
     assert math.hypot(x - F2[0], y - F2[1]) < 1.0  # the smaller field, away from the person
     x, y = first_choice(OFF)
     assert math.hypot(x - F1[0], y - F1[1]) < 1.0  # the paper's rule takes the larger one
+
+
+def test_someone_seen_standing_by_the_zone_long_enough_does_not_pause_the_descent() -> None:
+    def descend_past(config: SafelandConfig):
+        loop = make_loop(fields=[(10.0, 0.0, 16.0)], people=1, altitude_m=40.0, config=config)
+        run_until(loop, _descending_below(30.0))
+        spot = loop.tree.state.spot
+        assert spot is not None
+        # 4.5 m north of the spot, in view, standing there for the rest of the descent (10 s
+        # from 30 m down to the guard altitude)
+        loop.crowd.people[0].pos = np.array([spot.x_m, spot.y_m + 4.5])
+        return loop.run(), spot
+
+    res, spot = descend_past(SafelandConfig().with_overrides({"behavior.guard_still_s": 5.0}))
+    assert res.outcome == "landed" and res.interventions == []
+    assert math.hypot(res.landing["x_m"] - spot.x_m, res.landing["y_m"] - spot.y_m) < 1.0
+    # watched for longer than they have stood: the guard pauses as for a walker
+    res, _ = descend_past(SafelandConfig().with_overrides({"behavior.guard_still_s": 60.0}))
+    assert [(iv["kind"], iv["cause"]) for iv in res.interventions][:1] == [("pause", "guard")]
+
+
+def test_a_history_spot_with_a_person_in_its_zone_is_not_chosen() -> None:
+    loop = make_loop(people=2, altitude_m=40.0)  # TWO_FIELDS: F1 first, F2 the fallback
+    run_until(loop, lambda t: any(e.kind == "spot_selected" for e in t.events))
+    assert len(loop.pipeline.history.entries) >= 2  # both fields seen from 40 m
+    # someone stops in the middle of F2 while it is in view; later a person walks into F1's zone
+    loop.crowd.people[1].pos = np.array(F2)
+    run_until(loop, lambda t: t.t_s >= 2.0)
+    assert loop.pipeline.check_zone(*F2).has_dynamic  # the map saw them
+    run_until(loop, _descending_below(20.0))
+    spot = loop.tree.state.spot
+    assert spot is not None and math.hypot(spot.x_m - F1[0], spot.y_m - F1[1]) < 2.0
+    loop.crowd.people[0].pos = np.array([spot.x_m, spot.y_m])
+    ticks = []
+    while loop.t_s < 60.0:
+        ticks.append(loop.step())
+    assert events_of(ticks, "abort")
+    chosen = [
+        e.data["spot"]
+        for e in events_of(ticks, "spot_selected") + events_of(ticks, "reroute")
+        if e.data.get("spot")
+    ]
+    # F2's history entry predates the person: choosing it would abort on the next frame
+    assert all(math.hypot(s["x_m"] - F2[0], s["y_m"] - F2[1]) > 3.0 for s in chosen)
+    assert len(events_of(ticks, "abort")) == 1

@@ -288,3 +288,50 @@ def test_footprint_mask_matches_a_reference_projection():
     agree = (inside.reshape(g.n, g.n) == snap.observed).mean()
     assert snap.observed.sum() > 100
     assert agree > 0.999
+
+
+def test_the_map_follows_how_long_someone_has_stood_on_a_cell():
+    cam = PinholeCamera.from_hfov(64, 48, 60.0)
+
+    def frame(px: int | None, x: float = 0.0) -> Observation:
+        probs = np.zeros((C, 48, 64), np.float32)
+        probs[Cls.GRASS] = 1.0
+        if px is not None:  # a person 4 x 4 px at columns px..px+3
+            probs[:, 22:26, px : px + 4] = 0.0
+            probs[Cls.PERSON, 22:26, px : px + 4] = 1.0
+        T = make_T(np.eye(3), [x, 0.0, 12.0]) @ T_body_cam_nadir()
+        return Observation(probs, cam, T, 0.0, 12.0)
+
+    def people(snap):
+        rows, cols = np.nonzero(snap.classes == Cls.PERSON)
+        return {(int(r), int(c)) for r, c in zip(rows, cols)}
+
+    def followed(snap):
+        if snap.still_s is None:
+            return {}
+        rows, cols = np.nonzero(snap.still_s > 0)
+        return {(int(r), int(c)): float(snap.still_s[r, c]) for r, c in zip(rows, cols)}
+
+    g = small_map(40.0, 0.25)
+    s = 1_000_000_000
+    for k in range(6):  # stands still for 5 s
+        g.update(frame(30), (0.0, 0.0), k * s)
+        snap = g.snapshot()
+    first = people(snap)
+    assert first and followed(snap) == {c: 5.0 for c in first}
+    g.update(frame(50), (0.0, 0.0), 6 * s)  # walks off (20 px east): the new cells are new
+    snap = g.snapshot()
+    moved = people(snap)
+    assert moved and not moved & first
+    assert all(snap.still_s[c] == 0.0 for c in moved)
+    assert followed(snap) == {c: 5.0 for c in first}  # observed clear: kept for the grace
+    g.update(frame(50), (0.0, 0.0), int(6.5 * s))
+    g.update(frame(50), (0.0, 0.0), 8 * s)  # clear for 2 s: dropped
+    snap = g.snapshot()
+    assert followed(snap) == {c: 2.0 for c in moved}
+    # out of view (the camera 14 m east), a standing person keeps the time last seen
+    g.update(frame(None, x=14.0), (14.0, 0.0), 9 * s)
+    snap = g.snapshot()
+    kept = followed(snap)
+    assert len(kept) == len(moved) and set(kept.values()) == {2.0}
+    assert set(kept) == people(snap)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -188,3 +190,31 @@ def test_clearance_is_exact_so_ties_and_choices_are_reproducible():
         for _ in range(3)
     ]
     assert spots[0] == spots[1] == spots[2] and len(spots[0]) == 1
+
+
+def test_guard_ring_leaves_out_people_standing_still_but_never_inside_the_zone():
+    snap, (x, y) = disc_map(20.0, centre=(0.0, 0.0))
+    kw = dict(r_safe_m=3.0, safe_classes=SAFE, near_m=6.0, near_classes=(Cls.PERSON, Cls.ANIMAL))
+    stand = (np.abs(x - 7.0) < 0.3) & (np.abs(y) < 0.3)  # 7 m east, in the ring
+    snap.classes[stand] = Cls.PERSON
+    rows, cols = np.nonzero(stand)
+    # the map saw one cell of that blob occupied for 25 s, the others only lately
+    still = np.zeros(snap.classes.shape, np.float32)
+    still[rows[0], cols[0]] = 25.0
+    snap = dataclasses.replace(snap, still_s=still)
+    assert not check_zone(snap, 0.0, 0.0, still_s=20.0, **kw).has_dynamic_near
+    assert check_zone(snap, 0.0, 0.0, still_s=30.0, **kw).has_dynamic_near  # not long enough
+    assert check_zone(snap, 0.0, 0.0, **kw).has_dynamic_near  # the default watches everyone
+    # a second person in the ring, just arrived: counts, and is the one reported
+    walk = (np.abs(x + 6.0) < 0.3) & (np.abs(y) < 0.3)
+    snap.classes[walk] = Cls.PERSON
+    z = check_zone(snap, 0.0, 0.0, still_s=20.0, **kw)
+    assert z.has_dynamic_near and z.near_dynamic_cells == int(walk.sum())
+    assert z.nearest_dynamic_m == pytest.approx(6.0, abs=0.4)
+    # standing still inside r_safe is still a person in the zone
+    snap.classes[walk] = Cls.ROAD
+    inside = (np.abs(x - 1.0) < 0.3) & (np.abs(y) < 0.3)
+    snap.classes[inside] = Cls.PERSON
+    r_in, c_in = np.nonzero(inside)
+    still[r_in[0], c_in[0]] = 100.0
+    assert check_zone(snap, 0.0, 0.0, still_s=20.0, **kw).has_dynamic
