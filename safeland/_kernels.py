@@ -476,26 +476,69 @@ def block_fractions(ids, factor, dynamic_priority, out):
 
 
 @njit(cache=True, nogil=True)
-def track_still(cls_blk, obs_blk, ring_rows, ring_cols, watched, first, last, now_ns, hits):
-    """Follow the cells of the `watched` classes in one footprint block (map coordinates;
-    `ring_rows` / `ring_cols` give their ring indices): an observed hit keeps its first sighting
-    (or starts one) and moves its latest to now. Writes the hits' flat ring indices to `hits`
-    and returns how many."""
-    h, w = cls_blk.shape
-    n = first.shape[1]
-    k = 0
-    for r in range(h):
-        for c in range(w):
-            v = cls_blk[r, c]
+def track_still(
+    classes,
+    observed,
+    r0,
+    r1,
+    c0,
+    c1,
+    i0,
+    j0,
+    watched,
+    first,
+    last,
+    active,
+    now_ns,
+    grace_ns,
+    active_out,
+    out_rows,
+    out_cols,
+    out_secs,
+):
+    """Follow the cells of the `watched` classes (the standing time of `MapSnapshot.still`).
+
+    In the footprint block (map coordinates r0:r1, c0:c1 of `classes` / `observed`) an observed
+    hit keeps its first sighting (or starts one) and moves its latest to now. Then every
+    followed cell (`active`, flat ring indices, plus the new ones) is kept unless it was cleared
+    (first < 0: it left the map) or it lies in the block, observed clear for longer than
+    `grace_ns`. The kept cells go to `active_out` and, in map coordinates with their standing
+    seconds, to `out_rows` / `out_cols` / `out_secs`. Returns how many were kept.
+    """
+    n = first.shape[0]
+    m = 0
+    for k in range(active.shape[0]):
+        active_out[m] = active[k]
+        m += 1
+    for r in range(r0, r1):
+        rr = (j0 + r) % n
+        for c in range(c0, c1):
+            v = classes[r, c]
             hit = False
             for x in watched:
                 hit |= v == x
-            if hit and obs_blk[r, c]:
-                rr = ring_rows[r]
-                cc = ring_cols[c]
+            if hit and observed[r, c]:
+                cc = (i0 + c) % n
                 if first[rr, cc] < 0:
                     first[rr, cc] = now_ns
+                    active_out[m] = rr * n + cc
+                    m += 1
                 last[rr, cc] = now_ns
-                hits[k] = rr * n + cc
-                k += 1
-    return k
+    kept = 0
+    for k in range(m):
+        f = active_out[k]
+        rr = f // n
+        cc = f - rr * n
+        if first[rr, cc] < 0:
+            continue
+        r = (rr - j0) % n
+        c = (cc - i0) % n
+        if r0 <= r < r1 and c0 <= c < c1 and observed[r, c] and now_ns - last[rr, cc] > grace_ns:
+            first[rr, cc] = -1
+            continue
+        active_out[kept] = f
+        out_rows[kept] = r
+        out_cols[kept] = c
+        out_secs[kept] = (last[rr, cc] - first[rr, cc]) / 1e9
+        kept += 1
+    return kept

@@ -36,6 +36,7 @@ __all__ = [
     "GroundMap",
     "MapSnapshot",
     "Observation",
+    "StillCells",
     "decay_unobserved",
     "filtered_classes",
     "fuse_observed",
@@ -44,7 +45,7 @@ __all__ = [
 
 F32 = npt.NDArray[np.float32]
 PERSON = int(Cls.PERSON)
-#: the classes whose standing time the map follows (`MapSnapshot.still_s`)
+#: the classes whose standing time the map follows (`MapSnapshot.still`)
 STILL_CLASSES: tuple[int, ...] = (int(Cls.PERSON), int(Cls.ANIMAL))
 #: a followed cell observed clear for longer than this is dropped (shorter: a missed detection)
 STILL_GRACE_NS = 1_000_000_000
@@ -174,6 +175,33 @@ class Observation:
 
 
 @dataclass(frozen=True, slots=True)
+class StillCells:
+    """Cells (map coordinates) that show a person or an animal, and how long the map has seen
+    one standing on each: from the first sighting on that cell to the latest (out of view the
+    value stays as last seen)."""
+
+    rows: npt.NDArray[np.int32]
+    cols: npt.NDArray[np.int32]
+    seconds: npt.NDArray[np.float32]
+
+    def mask(self, block: tuple[int, int, int, int], min_s: float) -> npt.NDArray[np.bool_]:
+        """(r1 - r0, c1 - c0) bool: the cells of the block seen occupied for `min_s` or longer."""
+        r0, r1, c0, c1 = block
+        out = np.zeros((r1 - r0, c1 - c0), dtype=bool)
+        sel = (self.seconds >= min_s) & (self.rows >= r0) & (self.rows < r1)
+        sel &= (self.cols >= c0) & (self.cols < c1)
+        out[self.rows[sel] - r0, self.cols[sel] - c0] = True
+        return out
+
+    def as_dict(self) -> dict[tuple[int, int], float]:
+        """{(row, col): seconds}, for tests and debugging."""
+        return {
+            (int(r), int(c)): float(s)
+            for r, c, s in zip(self.rows, self.cols, self.seconds, strict=True)
+        }
+
+
+@dataclass(frozen=True, slots=True)
 class MapSnapshot:
     """The filtered map in map coordinates, for spots, the UI and recordings.
 
@@ -185,10 +213,8 @@ class MapSnapshot:
         observed: (N, N) bool, cells updated by the latest frame.
         z_ground_m: ground height of the latest frame.
         stamp_ns: stamp of the latest frame.
-        still_s: (N, N) float32 seconds, for the cells that show a person or an animal: how
-            long the map has seen one standing on that cell (from its first sighting there to
-            its latest; out of view the value stays as last seen); 0 elsewhere. None when the
-            map follows nobody (or the snapshot does not come from a `GroundMap`).
+        still: the cells that show a person or an animal, with how long the map has seen one
+            standing on each (`StillCells`); None where nobody follows them.
     """
 
     classes: npt.NDArray[np.uint8]
@@ -197,7 +223,7 @@ class MapSnapshot:
     observed: npt.NDArray[np.bool_]
     z_ground_m: float
     stamp_ns: int
-    still_s: npt.NDArray[np.float32] | None = None
+    still: StillCells | None = None
 
     def cell_of(self, x_m: float, y_m: float) -> tuple[int, int]:
         """(row, col) of the cell containing a world point (may be outside the map)."""
@@ -246,8 +272,9 @@ class GroundMap:
         #: while it went on showing one (first -1: nobody)
         self._still_first = np.full((n, n), -1, dtype=np.int64)
         self._still_last = np.zeros((n, n), dtype=np.int64)
-        #: flat ring indices of the followed cells (a superset: entries may have been cleared)
+        #: flat ring indices of every followed cell (and of some cleared since)
         self._still_active = np.zeros(0, dtype=np.int64)
+        self._still_cells: StillCells | None = None
         self._still_frame = 0
 
     # -- registration -------------------------------------------------------------------------
@@ -441,7 +468,6 @@ class GroundMap:
         classes, observed = self._classify()
         if self._still_frame != self.frame_index:
             self._track_still(classes, observed)
-        still_s = self._still_map()
         return MapSnapshot(
             classes=classes,
             origin_xy_m=(i0 * self.cell_m, j0 * self.cell_m),
@@ -449,7 +475,7 @@ class GroundMap:
             observed=observed,
             z_ground_m=self.z_ground_m,
             stamp_ns=self.stamp_ns,
-            still_s=still_s,
+            still=self._still_cells,
         )
 
     def _track_still(self, classes: npt.NDArray[np.uint8], observed: npt.NDArray[np.bool_]) -> None:
@@ -458,45 +484,31 @@ class GroundMap:
         `STILL_GRACE_NS` (a missed detection is not a person walking off) or when it leaves the
         map. `snapshot()` runs it once per update (the pipeline takes a snapshot every frame)."""
         self._still_frame = self.frame_index
-        if self._block is None:
-            return
         i0, j0 = self.origin_ij or (0, 0)
-        now_ns, n = self.stamp_ns, self.n
-        r0, r1, c0, c1 = self._block
-        hits = np.empty((r1 - r0) * (c1 - c0), dtype=np.int64)
+        r0, r1, c0, c1 = self._block if self._block is not None else (0, 0, 0, 0)
+        cap = self._still_active.size + (r1 - r0) * (c1 - c0)
+        active = np.empty(cap, dtype=np.int64)
+        rows, cols = np.empty(cap, dtype=np.int32), np.empty(cap, dtype=np.int32)
+        secs = np.empty(cap, dtype=np.float32)
         k = _kernels.track_still(
-            classes[r0:r1, c0:c1],
-            observed[r0:r1, c0:c1],
-            (j0 + np.arange(r0, r1)) % n,
-            (i0 + np.arange(c0, c1)) % n,
+            classes,
+            observed,
+            r0,
+            r1,
+            c0,
+            c1,
+            i0,
+            j0,
             np.asarray(STILL_CLASSES, dtype=np.uint8),
             self._still_first,
             self._still_last,
-            now_ns,
-            hits,
+            self._still_active,
+            self.stamp_ns,
+            STILL_GRACE_NS,
+            active,
+            rows,
+            cols,
+            secs,
         )
-        # the followed cells (few): this frame's hits and those still followed from before; drop
-        # those in this footprint observed clear for longer than the grace
-        first, last = self._still_first.reshape(-1), self._still_last.reshape(-1)  # views
-        act = self._still_active
-        act = np.union1d(act[first[act] >= 0], hits[:k])
-        ar, ac = np.divmod(act, n)
-        mr, mc = (ar - j0) % n, (ac - i0) % n
-        drop = (mr >= r0) & (mr < r1) & (mc >= c0) & (mc < c1)
-        drop[drop] = observed[mr[drop], mc[drop]]
-        drop &= now_ns - last[act] > STILL_GRACE_NS
-        first[act[drop]] = -1
-        self._still_active = act[~drop]
-
-    def _still_map(self) -> npt.NDArray[np.float32] | None:
-        """Seconds stood per cell in map coordinates (0 where nobody), None when nobody."""
-        nz = self._still_active
-        nz = nz[self._still_first.reshape(-1)[nz] >= 0]
-        if nz.size == 0:
-            return None
-        i0, j0 = self.origin_ij or (0, 0)
-        rr, cc = np.divmod(nz, self.n)
-        out = np.zeros((self.n, self.n), dtype=np.float32)
-        first, last = self._still_first.ravel()[nz], self._still_last.ravel()[nz]
-        out[(rr - j0) % self.n, (cc - i0) % self.n] = (last - first) / 1e9
-        return out
+        self._still_active = active[:k].copy()
+        self._still_cells = StillCells(rows[:k].copy(), cols[:k].copy(), secs[:k].copy())

@@ -212,7 +212,7 @@ def check_zone(
     With `near_m > 0` also count the cells of `near_classes` (people) in the ring from r_safe
     out to r_safe + near_m: people close enough to walk in during the final descent, when the
     camera no longer sees the whole zone. A blob of them (8-connected) that holds a cell the map
-    has seen occupied for `still_s` or longer (`MapSnapshot.still_s`) is someone standing still
+    has seen occupied for `still_s` or longer (`MapSnapshot.still`) is someone standing still
     and does not count in the ring; inside r_safe everyone counts.
     """
     if not (near_m >= 0.0 and math.isfinite(near_m)):
@@ -244,8 +244,8 @@ def check_zone(
     if near_m > 0.0 and len(near_classes):
         watched = np.isin(block, np.asarray(near_classes, dtype=np.uint8))
         ring = (d2 <= r_out_m * r_out_m) & ~disc & watched
-        if ring.any() and snapshot.still_s is not None and math.isfinite(still_s):
-            ring &= ~_standing(watched, snapshot.still_s[r0:r1, c0:c1] >= still_s)
+        if ring.any() and snapshot.still is not None and math.isfinite(still_s):
+            ring &= ~_standing(watched, snapshot.still.mask((r0, r1, c0, c1), still_s))
         near_cells = int(ring.sum())
         dyn_all |= ring
     if dyn_all.any():

@@ -307,10 +307,7 @@ def test_the_map_follows_how_long_someone_has_stood_on_a_cell():
         return {(int(r), int(c)) for r, c in zip(rows, cols)}
 
     def followed(snap):
-        if snap.still_s is None:
-            return {}
-        rows, cols = np.nonzero(snap.still_s > 0)
-        return {(int(r), int(c)): float(snap.still_s[r, c]) for r, c in zip(rows, cols)}
+        return snap.still.as_dict() if snap.still is not None else {}
 
     g = small_map(40.0, 0.25)
     s = 1_000_000_000
@@ -323,8 +320,8 @@ def test_the_map_follows_how_long_someone_has_stood_on_a_cell():
     snap = g.snapshot()
     moved = people(snap)
     assert moved and not moved & first
-    assert all(snap.still_s[c] == 0.0 for c in moved)
-    assert followed(snap) == {c: 5.0 for c in first}  # observed clear: kept for the grace
+    # the new cells start at 0; the old ones, observed clear, are kept for the grace
+    assert followed(snap) == {**{c: 5.0 for c in first}, **{c: 0.0 for c in moved}}
     g.update(frame(50), (0.0, 0.0), int(6.5 * s))
     g.update(frame(50), (0.0, 0.0), 8 * s)  # clear for 2 s: dropped
     snap = g.snapshot()

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from safeland.classes import UNKNOWN, Cls
-from safeland.mapping import MapSnapshot
+from safeland.mapping import MapSnapshot, StillCells
 from safeland.spots import (
     LandingSpot,
     SpotHistory,
@@ -192,6 +192,15 @@ def test_clearance_is_exact_so_ties_and_choices_are_reproducible():
     assert spots[0] == spots[1] == spots[2] and len(spots[0]) == 1
 
 
+def _still(cells: dict) -> StillCells:
+    rows, cols = zip(*cells, strict=True)
+    return StillCells(
+        np.asarray(rows, np.int32),
+        np.asarray(cols, np.int32),
+        np.asarray(list(cells.values()), np.float32),
+    )
+
+
 def test_guard_ring_leaves_out_people_standing_still_but_never_inside_the_zone():
     snap, (x, y) = disc_map(20.0, centre=(0.0, 0.0))
     kw = dict(r_safe_m=3.0, safe_classes=SAFE, near_m=6.0, near_classes=(Cls.PERSON, Cls.ANIMAL))
@@ -199,9 +208,7 @@ def test_guard_ring_leaves_out_people_standing_still_but_never_inside_the_zone()
     snap.classes[stand] = Cls.PERSON
     rows, cols = np.nonzero(stand)
     # the map saw one cell of that blob occupied for 25 s, the others only lately
-    still = np.zeros(snap.classes.shape, np.float32)
-    still[rows[0], cols[0]] = 25.0
-    snap = dataclasses.replace(snap, still_s=still)
+    snap = dataclasses.replace(snap, still=_still({(rows[0], cols[0]): 25.0}))
     assert not check_zone(snap, 0.0, 0.0, still_s=20.0, **kw).has_dynamic_near
     assert check_zone(snap, 0.0, 0.0, still_s=30.0, **kw).has_dynamic_near  # not long enough
     assert check_zone(snap, 0.0, 0.0, **kw).has_dynamic_near  # the default watches everyone
@@ -216,5 +223,7 @@ def test_guard_ring_leaves_out_people_standing_still_but_never_inside_the_zone()
     inside = (np.abs(x - 1.0) < 0.3) & (np.abs(y) < 0.3)
     snap.classes[inside] = Cls.PERSON
     r_in, c_in = np.nonzero(inside)
-    still[r_in[0], c_in[0]] = 100.0
+    snap = dataclasses.replace(
+        snap, still=_still({(rows[0], cols[0]): 25.0, (r_in[0], c_in[0]): 100.0})
+    )
     assert check_zone(snap, 0.0, 0.0, still_s=20.0, **kw).has_dynamic
