@@ -620,20 +620,25 @@ class LandingTree:
             return Status.RUNNING
         return Status.SUCCESS
 
-    def _guarded(self, spot: LandingSpot) -> bool:
-        """The map already rules the spot out: an obstacle or unsafe cell in its zone (a history
-        entry seen before a person stopped there; Monitor zone would abort on the next tick), or
-        a person in its guard ring (choosing it would only pause the descent later)."""
+    def _ruled_out(self, spot: LandingSpot, *, from_history: bool) -> bool:
+        """The map already rules the spot out: a person in its guard ring (choosing it would only
+        pause the descent later) or, for a history entry, an obstacle or unsafe cell in its zone
+        (seen before a person stopped there: Monitor zone would abort on the next tick). A
+        candidate of this frame has a clear zone on this map by construction (clearance >=
+        r_safe), so with the guard off it needs no zone check."""
         guard = self.bcfg.guard_m > 0.0
+        if not (guard or from_history):
+            return False
         zc = self._tick_ctx.zone(spot.x_m, spot.y_m, guard=guard)
-        return zc.has_dynamic or zc.has_unsafe or (guard and zc.has_dynamic_near)
+        return zc.has_dynamic or zc.has_unsafe or zc.has_dynamic_near
 
     def _candidates(self) -> list[LandingSpot]:
         tk = self._tick_ctx
         return [
             c
             for c in tk.inp.candidates
-            if not tk.inp.history.is_rejected(c.x_m, c.y_m, tk.stamp_ns) and not self._guarded(c)
+            if not tk.inp.history.is_rejected(c.x_m, c.y_m, tk.stamp_ns)
+            and not self._ruled_out(c, from_history=False)
         ]
 
     def _best_in_view(self) -> LandingSpot | None:
@@ -658,7 +663,7 @@ class LandingTree:
             s = e.spot
             if e.sightings <= 0 or not e.available(tk.stamp_ns):
                 continue
-            if hist.is_rejected(s.x_m, s.y_m, tk.stamp_ns) or self._guarded(s):
+            if hist.is_rejected(s.x_m, s.y_m, tk.stamp_ns) or self._ruled_out(s, from_history=True):
                 continue
             d = s.distance_to(xyz[0], xyz[1]) if xyz is not None else 0.0
             key = (round(s.clearance_m, 6), -rank.get(s.cls, 99), -d)

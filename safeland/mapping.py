@@ -47,6 +47,7 @@ F32 = npt.NDArray[np.float32]
 PERSON = int(Cls.PERSON)
 #: the classes whose standing time the map follows (`MapSnapshot.still`)
 STILL_CLASSES: tuple[int, ...] = (int(Cls.PERSON), int(Cls.ANIMAL))
+_STILL_IDS = np.asarray(STILL_CLASSES, dtype=np.uint8)
 #: a followed cell observed clear for longer than this is dropped (shorter: a missed detection)
 STILL_GRACE_NS = 1_000_000_000
 _EPS = 1e-12
@@ -499,7 +500,7 @@ class GroundMap:
             c1,
             i0,
             j0,
-            np.asarray(STILL_CLASSES, dtype=np.uint8),
+            _STILL_IDS,
             self._still_first,
             self._still_last,
             self._still_active,

@@ -5,7 +5,6 @@ Its only clock is the frame's `stamp_ns`, so a replay decides exactly as the liv
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from time import perf_counter
@@ -214,7 +213,7 @@ class LandingPipeline:
             safe_classes=self.safe_classes,
             near_m=b.guard_m if guard else 0.0,
             near_classes=self._guard_classes if guard else (),
-            still_s=b.guard_still_s if guard else math.inf,
+            still_s=b.guard_still_s,
         )
 
     def segment(self, frame: Frame) -> Segmentation:
