@@ -148,7 +148,6 @@ class LandingTree:
 
     Args:
         config: the effective configuration (behavior, spots sections).
-        reject_s: how long an aborted spot stays out of the choice (history and view).
         resume_clear_frames: consecutive clear frames before a pause resumes.
         touchdown_agl_m: AGL at which a committed landing counts as landed.
     """
@@ -157,7 +156,6 @@ class LandingTree:
         self,
         config: SafelandConfig | None = None,
         *,
-        reject_s: float = 60.0,
         resume_clear_frames: int = 2,
         touchdown_agl_m: float = 0.1,
     ) -> None:
@@ -165,7 +163,7 @@ class LandingTree:
         self.bcfg = self.config.behavior
         self.r_safe_m = self.config.spots.r_safe_m
         self.safe_classes = tuple(class_id(n) for n in self.config.spots.safe_classes)
-        self.reject_ns = int(reject_s * _NS)
+        self.reject_ns = int(self.bcfg.reject_s * _NS)
         self.resume_clear_frames = max(1, int(resume_clear_frames))
         self.touchdown_agl_m = touchdown_agl_m
         #: operator commands enter here (thread-safe); drained at the start of every tick
@@ -620,69 +618,97 @@ class LandingTree:
             return Status.RUNNING
         return Status.SUCCESS
 
-    def _ruled_out(self, spot: LandingSpot, *, from_history: bool) -> bool:
-        """The map already rules the spot out: a person in its guard ring (choosing it would only
-        pause the descent later) or, for a history entry, an obstacle or unsafe cell in its zone
-        (seen before a person stopped there: Monitor zone would abort on the next tick). A
-        candidate of this frame has a clear zone on this map by construction (clearance >=
-        r_safe), so with the guard off it needs no zone check."""
-        guard = self.bcfg.guard_m > 0.0
-        if not (guard or from_history):
-            return False
-        zc = self._tick_ctx.zone(spot.x_m, spot.y_m, guard=guard)
-        return zc.has_dynamic or zc.has_unsafe or zc.has_dynamic_near
+    def _usable(self, spot: LandingSpot, *, from_history: bool) -> bool | None:
+        """None when the map rules the spot out, else whether its guard ring is clear.
 
-    def _candidates(self) -> list[LandingSpot]:
+        Ruled out: someone in its zone within the last second (a missed detection turns the
+        cells under a person standing on a spot back to grass for a frame, and that spot then
+        tops the distance transform again: choosing it aborts on the next frame) or, for a
+        history entry, an obstacle or unsafe cell in its zone (seen before a person stopped
+        there). A candidate of this frame has a clear zone on this map by construction
+        (clearance >= r_safe). A person in the guard ring does not rule a spot out: it only
+        ranks below spots with a clear ring (in a crowd every spot may have someone within
+        r_safe + guard_m, and by the time the drone is down at the guard altitude they may have
+        moved; if not, the guard pauses the descent there)."""
+        zc = self._tick_ctx.zone(spot.x_m, spot.y_m, guard=self.bcfg.guard_m > 0.0)
+        if zc.had_dynamic or (from_history and (zc.has_dynamic or zc.has_unsafe)):
+            return None
+        return not zc.has_dynamic_near
+
+    def _in_view(self) -> tuple[list[LandingSpot], list[LandingSpot]]:
+        """This frame's usable candidates: (guard ring clear, someone in the ring)."""
         tk = self._tick_ctx
-        return [
-            c
-            for c in tk.inp.candidates
-            if not tk.inp.history.is_rejected(c.x_m, c.y_m, tk.stamp_ns)
-            and not self._ruled_out(c, from_history=False)
-        ]
+        clear: list[LandingSpot] = []
+        ringed: list[LandingSpot] = []
+        for c in tk.inp.candidates:
+            if tk.inp.history.is_rejected(c.x_m, c.y_m, tk.stamp_ns):
+                continue
+            ok = self._usable(c, from_history=False)
+            if ok is not None:
+                (clear if ok else ringed).append(c)
+        return clear, ringed
 
-    def _best_in_view(self) -> LandingSpot | None:
+    def _best_of_view(self, spots: list[LandingSpot]) -> LandingSpot | None:
         xyz = self._tick_ctx.xyz_m
         return select_spot(
-            self._candidates(),
+            spots,
             safe_classes=self.safe_classes,
             policy=self.config.spots.policy,
             uav_xy_m=(xyz[0], xyz[1]) if xyz is not None else None,
         )
 
-    def _best_in_history(self) -> LandingSpot | None:
-        """The history's best spot that is not near any rejected entry (entries drift as they
-        are re-sighted, so a rejected spot can reappear as a new entry next to the old one)."""
+    def _in_history(self) -> tuple[LandingSpot | None, LandingSpot | None]:
+        """The history's best usable spots (guard ring clear, someone in the ring) that are not
+        near any rejected entry (entries drift as they are re-sighted, so a rejected spot can
+        reappear as a new entry next to the old one)."""
         tk = self._tick_ctx
         hist = tk.inp.history
         xyz = tk.xyz_m
         rank = {c: i for i, c in enumerate(self.safe_classes)}
-        best: LandingSpot | None = None
-        best_key: tuple[float, int, float] | None = None
+        best: list[LandingSpot | None] = [None, None]
+        best_key: list[tuple[float, int, float] | None] = [None, None]
         for e in hist.entries:
             s = e.spot
             if e.sightings <= 0 or not e.available(tk.stamp_ns):
                 continue
-            if hist.is_rejected(s.x_m, s.y_m, tk.stamp_ns) or self._ruled_out(s, from_history=True):
+            if hist.is_rejected(s.x_m, s.y_m, tk.stamp_ns):
+                continue
+            ok = self._usable(s, from_history=True)
+            if ok is None:
                 continue
             d = s.distance_to(xyz[0], xyz[1]) if xyz is not None else 0.0
             key = (round(s.clearance_m, 6), -rank.get(s.cls, 99), -d)
-            if best_key is None or key > best_key:
-                best, best_key = s, key
-        return best
+            i = 0 if ok else 1
+            k = best_key[i]
+            if k is None or key > k:
+                best[i], best_key[i] = s, key
+        return best[0], best[1]
+
+    def _choose(self, *, history: bool) -> tuple[LandingSpot, str] | None:
+        """The spot to fly to and its source: a clear-ring spot in view, then one from the
+        history (when `history`), then the same two with someone in the ring."""
+        clear, ringed = self._in_view()
+        h_clear, h_ringed = self._in_history() if history else (None, None)
+        for spot, source in (
+            (self._best_of_view(clear), "view"),
+            (h_clear, "history"),
+            (self._best_of_view(ringed), "view"),
+            (h_ringed, "history"),
+        ):
+            if spot is not None:
+                return spot, source
+        return None
 
     def _reroute(self) -> Status:
         st, tk = self.state, self._tick_ctx
         if not tk.inp.perceived:
             return Status.RUNNING  # wait for a frame at this altitude
         st.aborting, st.abort_target = False, None
-        best = self._best_in_view()
-        if best is not None:
-            self._select(best, "view", "reroute", "new spot in view")
-            return self._approach_command()
-        hist = self._best_in_history()
-        if hist is not None:
-            self._select(hist, "history", "reroute", "spot from the landing history")
+        pick = self._choose(history=True)
+        if pick is not None:
+            spot, source = pick
+            why = "new spot in view" if source == "view" else "spot from the landing history"
+            self._select(spot, source, "reroute", why)
             return self._approach_command()
         self._set_phase(Phase.SEARCH)
         self._event("reroute", "no spot in view or history: searching", source="none")
@@ -750,13 +776,11 @@ class LandingTree:
             self._setpoint(xyz[0], xyz[1], zs)  # climb to the search altitude first
             return Status.RUNNING
         if tk.inp.perceived:
-            best = self._best_in_view()
-            if best is not None:
-                self._select(best, "view", "spot_selected", "best spot in view")
-                return self._approach_command()
-            hist = self._best_in_history()
-            if hist is not None and st.legs > 0:
-                self._select(hist, "history", "spot_selected", "spot from the landing history")
+            pick = self._choose(history=st.legs > 0)
+            if pick is not None:
+                spot, source = pick
+                why = "best spot in view" if source == "view" else "spot from the landing history"
+                self._select(spot, source, "spot_selected", why)
                 return self._approach_command()
         # a square spiral, so a long search stays around where it began
         if st.leg_start_xy is None:

@@ -175,6 +175,10 @@ class BehaviorConfig:
     #: in, and people standing by the only field must not keep the drone in the air for good;
     #: inf watches everyone
     guard_still_s: float = 20.0
+    #: how long a spot the drone aborted stays out of the choice (view and history); while the
+    #: cause is still on the map the spot is ruled out anyway, so this only keeps the reroute
+    #: from going straight back to it
+    reject_s: float = 15.0
 
     def __post_init__(self) -> None:
         for n in (
@@ -186,6 +190,7 @@ class BehaviorConfig:
             "waypoint_tolerance_m",
             "search_speed_m_s",
             "guard_altitude_m",
+            "reject_s",
         ):
             _positive("behavior", n, getattr(self, n))
         if not (self.landing_altitude_m < self.min_radius_altitude_m < self.search_altitude_m):

@@ -194,6 +194,13 @@ class StillCells:
         out[self.rows[sel] - r0, self.cols[sel] - c0] = True
         return out
 
+    def count_within(self, row: float, col: float, radius_cells: float) -> int:
+        """How many followed cells have their centre within `radius_cells` of the point
+        (row, col), in cell units (cell r's centre is at r)."""
+        dr = self.rows.astype(np.float64) - row
+        dc = self.cols.astype(np.float64) - col
+        return int(np.count_nonzero(dr * dr + dc * dc <= radius_cells * radius_cells))
+
     def as_dict(self) -> dict[tuple[int, int], float]:
         """{(row, col): seconds}, for tests and debugging."""
         return {

@@ -155,6 +155,9 @@ class ZoneCheck:
         nearest_dynamic_m: distance from the spot to the nearest dynamic-obstacle cell in the
             zone, or guarded cell in the ring; None when there is none.
         nearest_dynamic_class: that nearest cell's class.
+        recent_dynamic_cells: cells in the zone the map has seen hold a person or an animal
+            within the last `mapping.STILL_GRACE_NS` (they show one now, or a detection was
+            missed since); 0 where the map follows no such cells.
     """
 
     unsafe_cells: int
@@ -165,6 +168,7 @@ class ZoneCheck:
     near_dynamic_cells: int = 0
     nearest_dynamic_m: float | None = None
     nearest_dynamic_class: int | None = None
+    recent_dynamic_cells: int = 0
 
     @property
     def has_dynamic(self) -> bool:
@@ -175,6 +179,12 @@ class ZoneCheck:
     def has_dynamic_near(self) -> bool:
         """A guarded obstacle (a person) is in the ring just outside the zone."""
         return self.near_dynamic_cells > 0
+
+    @property
+    def had_dynamic(self) -> bool:
+        """A person or an animal was in the zone within the last second (a spot there is not
+        chosen: one missed detection turns the cells under someone back to grass)."""
+        return self.recent_dynamic_cells > 0
 
     @property
     def has_unsafe(self) -> bool:
@@ -240,6 +250,13 @@ def check_zone(
     if dyn.any():
         ids, counts = np.unique(vals[dyn], return_counts=True)
         dyn_cls = int(ids[np.argmax(counts)])
+    recent = 0
+    if snapshot.still is not None:
+        recent = snapshot.still.count_within(
+            (y_m - snapshot.origin_xy_m[1]) / cell - 0.5,
+            (x_m - snapshot.origin_xy_m[0]) / cell - 0.5,
+            r_safe_m / cell,
+        )
     near_cells, nearest_m, nearest_cls = 0, None, None
     if near_m > 0.0 and len(near_classes):
         watched = np.isin(block, np.asarray(near_classes, dtype=np.uint8))
@@ -262,6 +279,7 @@ def check_zone(
         near_dynamic_cells=near_cells,
         nearest_dynamic_m=nearest_m,
         nearest_dynamic_class=nearest_cls,
+        recent_dynamic_cells=recent,
     )
 
 

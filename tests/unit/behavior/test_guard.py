@@ -3,7 +3,7 @@
 Below about 7 m a nadir camera no longer sees the whole zone, so someone walking in during the
 last seconds would be seen by nobody. Below `behavior.guard_altitude_m` a person within
 `r_safe + behavior.guard_m` of the spot pauses the descent (5 s budget, then abort), and spot
-selection skips spots with a person in that ring.
+selection prefers spots with nobody in that ring.
 """
 
 from __future__ import annotations
@@ -147,3 +147,29 @@ def test_a_history_spot_with_a_person_in_its_zone_is_not_chosen() -> None:
     # F2's history entry predates the person: choosing it would abort on the next frame
     assert all(math.hypot(s["x_m"] - F2[0], s["y_m"] - F2[1]) > 3.0 for s in chosen)
     assert len(events_of(ticks, "abort")) == 1
+
+
+def test_with_someone_in_the_ring_of_the_only_spot_the_drone_still_goes_there() -> None:
+    # one field, a person on the road 6.5 m east of its centre (inside the 9 m ring): rather
+    # than search away for good, the drone takes the spot; the guard holds the descent
+    still = SafelandConfig().with_overrides({"behavior.guard_still_s": math.inf})
+    loop = make_loop(fields=[(10.0, 0.0, 10.0)], people=1, altitude_m=40.0, config=still)
+    loop.crowd.people[0].pos = np.array([F1[0] + 6.5, F1[1]])
+    tick = run_until(loop, lambda t: any(e.kind == "spot_selected" for e in t.events), max_s=5.0)
+    ev = next(e for e in tick.events if e.kind == "spot_selected")
+    assert math.hypot(ev.data["spot"]["x_m"] - F1[0], ev.data["spot"]["y_m"] - F1[1]) < 1.0
+    assert loop.pipeline.check_zone(F1[0], F1[1], guard=True).has_dynamic_near
+    ticks = [tick]
+    while loop.t_s < 60.0 and not events_of(ticks, "abort"):
+        ticks.append(loop.step())
+    pause = events_of(ticks, "pause")[0]
+    assert pause.data["guard"] and pause.data["agl_m"] < SafelandConfig().behavior.guard_altitude_m
+    # by default someone seen standing there for 20 s is left out of the ring: it lands
+    loop = make_loop(fields=[(10.0, 0.0, 10.0)], people=1, altitude_m=40.0)
+    person = np.array([F1[0] + 6.5, F1[1]])
+    loop.crowd.people[0].pos = person.copy()
+    res = loop.run()
+    assert res.outcome == "landed" and not res.unsafe_landing
+    x, y = res.landing["x_m"], res.landing["y_m"]
+    assert abs(x - F1[0]) < 5.0 and abs(y - F1[1]) < 5.0  # on the only field
+    assert math.hypot(x - person[0], y - person[1]) > SafelandConfig().spots.r_safe_m

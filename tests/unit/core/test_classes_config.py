@@ -86,6 +86,8 @@ def test_toml_round_trip_and_override(tmp_path):
         ({"behavior": {"guard_classes": ["ghost"]}}, "behavior.guard_classes"),
         ({"behavior": {"guard_still_s": 0.0}}, "behavior.guard_still_s"),
         ({"behavior": {"guard_still_s": float("nan")}}, "behavior.guard_still_s"),
+        ({"behavior": {"reject_s": 0.0}}, "behavior.reject_s"),
+        ({"behavior": {"reject_s": -5.0}}, "behavior.reject_s"),
     ],
 )
 def test_bad_config_names_the_key(data, key):

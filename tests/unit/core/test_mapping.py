@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from safeland.camera import PinholeCamera
-from safeland.classes import NUM_CLASSES, UNKNOWN, Cls
+from safeland.classes import DEFAULT_SAFE_CLASSES, NUM_CLASSES, UNKNOWN, Cls
 from safeland.config import FusionConfig, MapConfig
 from safeland.errors import InvalidInputError
 from safeland.geometry import T_body_cam_nadir, ground_to_pixels, make_T
@@ -20,6 +20,7 @@ from safeland.mapping import (
     filtered_classes,
     fuse_observed,
 )
+from safeland.spots import check_zone
 
 ALPHA = 0.1
 C = NUM_CLASSES
@@ -263,7 +264,10 @@ def test_compiled_map_equals_the_eager_reference(steps):
         g.update(constant_obs(L, x=x, y=y, agl=agl), (x, y), t)
         snap = g.snapshot()
         ref.step(g.origin_ij, snap.observed, L)
-        np.testing.assert_allclose(g.probabilities(), ref.M, atol=2e-5)
+        # both in float32 but in another order (the lazy decay subtracts alpha * k once, the
+        # reference alpha k times): on a prior that has all but decayed away the rounding is
+        # relative to its tiny sum, hence rtol (a wrong rule is off by far more)
+        np.testing.assert_allclose(g.probabilities(), ref.M, atol=2e-5, rtol=1e-4)
     expected = filtered_classes(ref.M, threshold=0.25)
     got = g.classes()
     # classes agree wherever the decision is not a floating-point tie
@@ -332,3 +336,38 @@ def test_the_map_follows_how_long_someone_has_stood_on_a_cell():
     kept = followed(snap)
     assert len(kept) == len(moved) and set(kept.values()) == {2.0}
     assert set(kept) == people(snap)
+
+
+def test_a_missed_detection_does_not_clear_the_zone_for_a_spot_choice():
+    # one missed frame turns the cells under someone standing on grass back to grass (the
+    # posterior of one clear observation outvotes the person); the zone check still reports
+    # them as recently there until they have been observed clear for the grace
+    cam = PinholeCamera.from_hfov(64, 48, 60.0)
+
+    def frame(person: bool) -> Observation:
+        probs = np.zeros((C, 48, 64), np.float32)
+        probs[Cls.GRASS] = 1.0
+        if person:
+            probs[:, 22:26, 30:34] = 0.0
+            probs[Cls.PERSON, 22:26, 30:34] = 1.0
+        return Observation(
+            probs, cam, make_T(np.eye(3), [0.0, 0.0, 12.0]) @ T_body_cam_nadir(), 0.0, 12.0
+        )
+
+    g = small_map(40.0, 0.25)
+    s = 1_000_000_000
+
+    def zone(stamp_ns: int, person: bool):
+        g.update(frame(person), (0.0, 0.0), stamp_ns)
+        return check_zone(g.snapshot(), 0.0, 0.0, r_safe_m=3.0, safe_classes=DEFAULT_SAFE_CLASSES)
+
+    for k in range(3):
+        z = zone(k * s // 10, True)
+    assert z.has_dynamic and z.had_dynamic
+    z = zone(3 * s // 10, False)  # missed in this frame
+    assert not z.has_dynamic and not z.has_unsafe  # the map shows grass there now
+    assert z.had_dynamic
+    z = zone(9 * s // 10, False)
+    assert z.had_dynamic  # clear for 0.6 s: still within the grace
+    z = zone(15 * s // 10, False)
+    assert not z.had_dynamic  # clear for 1.2 s: gone

@@ -227,3 +227,20 @@ def test_guard_ring_leaves_out_people_standing_still_but_never_inside_the_zone()
         snap, still=_still({(rows[0], cols[0]): 25.0, (r_in[0], c_in[0]): 100.0})
     )
     assert check_zone(snap, 0.0, 0.0, still_s=20.0, **kw).has_dynamic
+
+
+def test_the_zone_reports_people_seen_in_it_within_the_last_second_even_when_missed_now():
+    # the map follows a person's cells for a second after a detection is missed
+    # (StillCells); a spot there must not be chosen although this frame's classes show grass
+    snap, (x, y) = disc_map(20.0, centre=(0.0, 0.0))
+    kw = dict(r_safe_m=3.0, safe_classes=SAFE)
+    assert check_zone(snap, 0.0, 0.0, **kw).recent_dynamic_cells == 0  # nobody followed
+    inside = (np.abs(x - 2.0) < 0.3) & (np.abs(y) < 0.3)  # 2 m east: in the zone
+    outside = (np.abs(x - 4.0) < 0.3) & (np.abs(y) < 0.3)  # 4 m east: beyond r_safe
+    cells = {(int(r), int(c)): 0.0 for r, c in zip(*np.nonzero(inside | outside), strict=True)}
+    snap = dataclasses.replace(snap, still=_still(cells))
+    z = check_zone(snap, 0.0, 0.0, **kw)
+    assert z.recent_dynamic_cells == int(inside.sum()) and z.had_dynamic
+    assert not z.has_dynamic and z.reason() == ""  # what the map shows now is grass
+    z = check_zone(snap, 0.0, 0.0, **{**kw, "r_safe_m": 1.5})
+    assert z.recent_dynamic_cells == 0 and not z.had_dynamic
