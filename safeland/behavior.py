@@ -51,6 +51,8 @@ __all__ = ["FlightState", "LandingTree", "INTERVENTION_KINDS"]
 INTERVENTION_KINDS: tuple[str, ...] = ("pause", "abort", "reroute")
 
 _NS = 1_000_000_000
+#: the search spiral's first leg, metres
+_FIRST_LEG_M = 20.0
 _ids = itertools.count()
 
 
@@ -82,8 +84,9 @@ class FlightState:
     watchdog: str = ""
     heading_rad: float | None = None
     #: search pattern: a square spiral (legs 20, 20, 40, 40, ... m) from where the search began
+    #: (a reroute that finds no spot starts a new one)
     leg_start_xy: tuple[float, float] | None = None
-    leg_m: float = 20.0
+    leg_m: float = _FIRST_LEG_M
     legs: int = 0
 
 
@@ -712,6 +715,10 @@ class LandingTree:
             return self._approach_command()
         self._set_phase(Phase.SEARCH)
         self._event("reroute", "no spot in view or history: searching", source="none")
+        # a new spiral from here: the one of an earlier search, grown to 60-80 m legs, took the
+        # drone out of the map (100 m around it) and away from the history's spots, which come
+        # back once their rejection runs out or the person walks off
+        st.leg_start_xy, st.leg_m, st.legs = None, _FIRST_LEG_M, 0
         return self._search()
 
     def _has_spot(self) -> Status:

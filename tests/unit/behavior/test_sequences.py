@@ -152,3 +152,25 @@ def test_committed_below_2m_makes_no_more_decisions() -> None:
     assert res is not None
     assert res.outcome == "late_intrusion" and not res.unsafe_landing and res.late_intrusions == 1
     assert res.false_negatives == 0
+
+
+def test_a_reroute_that_finds_no_spot_starts_a_new_search_spiral_where_it_is() -> None:
+    loop = make_loop(fields=[(10.0, 0.0, 10.0)], people=1)
+    run_until(loop, descending_below(10.0))
+    spot = loop.tree.state.spot
+    assert spot is not None
+    # an earlier long search had grown the spiral to 80 m legs
+    loop.tree.state.leg_m, loop.tree.state.legs = 80.0, 5
+    loop.crowd.people[0].pos = np.array([spot.x_m, spot.y_m])  # stands on the only spot
+    tick = run_until(
+        loop, lambda t: any(e.kind == "reroute" and e.data["source"] == "none" for e in t.events)
+    )
+    start = np.array(tick.vehicle.xyz_m[:2])
+    assert loop.tree.state.leg_m == 20.0 and loop.tree.state.legs == 0
+    far = 0.0
+    while loop.t_s < tick.t_s + 20.0:
+        t = loop.step()
+        assert t.decision.phase is Phase.SEARCH
+        far = max(far, float(np.linalg.norm(np.array(t.vehicle.xyz_m[:2]) - start)))
+    # 20 s at 3 m/s: two 20 m legs of the new spiral, not 60 m along an 80 m one
+    assert 15.0 < far < 32.0
