@@ -691,9 +691,11 @@ class LandingTree:
         """The spot to fly to and its source: a clear-ring spot in view, then one from the
         history (when `history`), then the same two with someone in the ring."""
         clear, ringed = self._in_view()
+        best = self._best_of_view(clear)
+        if best is not None:
+            return best, "view"  # the usual case: no history zone checks on this frame
         h_clear, h_ringed = self._in_history() if history else (None, None)
         for spot, source in (
-            (self._best_of_view(clear), "view"),
             (h_clear, "history"),
             (self._best_of_view(ringed), "view"),
             (h_ringed, "history"),
