@@ -43,7 +43,7 @@ from .config import SafelandConfig
 from .decision import Command, CommandKind, Event, Phase
 from .operator import Abort, ClearOverride, OperatorCommand, Pause, Resume, SelectSpot
 from .pipeline import BehaviorInput, BehaviorOutput, ZoneChecker
-from .spots import LandingSpot, ZoneCheck, select_spot
+from .spots import LandingSpot, ZoneCheck, history_key, select_spot
 
 __all__ = ["FlightState", "LandingTree", "INTERVENTION_KINDS"]
 
@@ -166,6 +166,7 @@ class LandingTree:
         self.bcfg = self.config.behavior
         self.r_safe_m = self.config.spots.r_safe_m
         self.safe_classes = tuple(class_id(n) for n in self.config.spots.safe_classes)
+        self._rank = {c: i for i, c in enumerate(self.safe_classes)}
         self.reject_ns = int(self.bcfg.reject_s * _NS)
         self.resume_clear_frames = max(1, int(resume_clear_frames))
         self.touchdown_agl_m = touchdown_agl_m
@@ -667,7 +668,6 @@ class LandingTree:
         tk = self._tick_ctx
         hist = tk.inp.history
         xyz = tk.xyz_m
-        rank = {c: i for i, c in enumerate(self.safe_classes)}
         best: list[LandingSpot | None] = [None, None]
         best_key: list[tuple[float, int, float] | None] = [None, None]
         for e in hist.entries:
@@ -679,8 +679,7 @@ class LandingTree:
             ok = self._usable(s, from_history=True)
             if ok is None:
                 continue
-            d = s.distance_to(xyz[0], xyz[1]) if xyz is not None else 0.0
-            key = (round(s.clearance_m, 6), -rank.get(s.cls, 99), -d)
+            key = history_key(s, self._rank, (xyz[0], xyz[1]) if xyz is not None else None)
             i = 0 if ok else 1
             k = best_key[i]
             if k is None or key > k:

@@ -185,21 +185,13 @@ class StillCells:
     cols: npt.NDArray[np.int32]
     seconds: npt.NDArray[np.float32]
 
-    def mask(self, block: tuple[int, int, int, int], min_s: float) -> npt.NDArray[np.bool_]:
-        """(r1 - r0, c1 - c0) bool: the cells of the block seen occupied for `min_s` or longer."""
+    def seconds_in(self, block: tuple[int, int, int, int]) -> npt.NDArray[np.float32]:
+        """(r1 - r0, c1 - c0) float32: each followed cell's seconds in the block, -1 elsewhere."""
         r0, r1, c0, c1 = block
-        out = np.zeros((r1 - r0, c1 - c0), dtype=bool)
-        sel = (self.seconds >= min_s) & (self.rows >= r0) & (self.rows < r1)
-        sel &= (self.cols >= c0) & (self.cols < c1)
-        out[self.rows[sel] - r0, self.cols[sel] - c0] = True
+        out = np.full((r1 - r0, c1 - c0), -1.0, dtype=np.float32)
+        sel = (self.rows >= r0) & (self.rows < r1) & (self.cols >= c0) & (self.cols < c1)
+        out[self.rows[sel] - r0, self.cols[sel] - c0] = self.seconds[sel]
         return out
-
-    def count_within(self, row: float, col: float, radius_cells: float) -> int:
-        """How many followed cells have their centre within `radius_cells` of the point
-        (row, col), in cell units (cell r's centre is at r)."""
-        dr = self.rows.astype(np.float64) - row
-        dc = self.cols.astype(np.float64) - col
-        return int(np.count_nonzero(dr * dr + dc * dc <= radius_cells * radius_cells))
 
     def as_dict(self) -> dict[tuple[int, int], float]:
         """{(row, col): seconds}, for tests and debugging."""

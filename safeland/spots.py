@@ -21,6 +21,7 @@ __all__ = [
     "ZoneCheck",
     "check_zone",
     "find_candidates",
+    "history_key",
     "safe_mask",
     "select_spot",
 ]
@@ -250,19 +251,15 @@ def check_zone(
     if dyn.any():
         ids, counts = np.unique(vals[dyn], return_counts=True)
         dyn_cls = int(ids[np.argmax(counts)])
-    recent = 0
-    if snapshot.still is not None:
-        recent = snapshot.still.count_within(
-            (y_m - snapshot.origin_xy_m[1]) / cell - 0.5,
-            (x_m - snapshot.origin_xy_m[0]) / cell - 0.5,
-            r_safe_m / cell,
-        )
+    # the map's followed person cells in the block: seconds seen standing, -1 where none
+    still = snapshot.still.seconds_in((r0, r1, c0, c1)) if snapshot.still is not None else None
+    recent = int(np.count_nonzero(disc & (still >= 0.0))) if still is not None else 0
     near_cells, nearest_m, nearest_cls = 0, None, None
     if near_m > 0.0 and len(near_classes):
         watched = np.isin(block, np.asarray(near_classes, dtype=np.uint8))
         ring = (d2 <= r_out_m * r_out_m) & ~disc & watched
-        if ring.any() and snapshot.still is not None and math.isfinite(still_s):
-            ring &= ~_standing(watched, snapshot.still.mask((r0, r1, c0, c1), still_s))
+        if ring.any() and still is not None and math.isfinite(still_s):
+            ring &= ~_standing(watched, still >= still_s)
         near_cells = int(ring.sum())
         dyn_all |= ring
     if dyn_all.any():
@@ -377,8 +374,13 @@ class SpotHistory:
         if not avail:
             return None
 
-        def key(s: LandingSpot) -> tuple[float, int, float]:
-            d = s.distance_to(*near_xy_m) if near_xy_m is not None else 0.0
-            return (round(s.clearance_m, 6), -rank.get(s.cls, 99), -d)
+        return max(avail, key=lambda s: history_key(s, rank, near_xy_m))
 
-        return max(avail, key=key)
+
+def history_key(
+    spot: LandingSpot, rank: dict[int, int], near_xy_m: tuple[float, float] | None
+) -> tuple[float, int, float]:
+    """Order of history spots (larger is better): clearance, then class rank (`rank`: class id
+    -> position in the safe list), then nearness to `near_xy_m`."""
+    d = spot.distance_to(*near_xy_m) if near_xy_m is not None else 0.0
+    return (round(spot.clearance_m, 6), -rank.get(spot.cls, 99), -d)
