@@ -491,10 +491,6 @@ def track_still(
     active,
     now_ns,
     grace_ns,
-    active_out,
-    out_rows,
-    out_cols,
-    out_secs,
 ):
     """Follow the cells of the `watched` classes (the standing time of `MapSnapshot.still`).
 
@@ -502,10 +498,12 @@ def track_still(
     hit keeps its first sighting (or starts one) and moves its latest to now. Then every
     followed cell (`active`, flat ring indices, plus the new ones) is kept unless it was cleared
     (first < 0: it left the map) or it lies in the block, observed clear for longer than
-    `grace_ns`. The kept cells go to `active_out` and, in map coordinates with their standing
-    seconds, to `out_rows` / `out_cols` / `out_secs`. Returns how many were kept.
+    `grace_ns`. Returns the kept cells: (flat ring indices, map rows, map cols, standing
+    seconds).
     """
     n = first.shape[0]
+    cap = active.shape[0] + max(r1 - r0, 0) * max(c1 - c0, 0)
+    active_out = np.empty(cap, dtype=np.int64)
     m = 0
     for k in range(active.shape[0]):
         active_out[m] = active[k]
@@ -524,6 +522,9 @@ def track_still(
                     active_out[m] = rr * n + cc
                     m += 1
                 last[rr, cc] = now_ns
+    out_rows = np.empty(m, dtype=np.int32)
+    out_cols = np.empty(m, dtype=np.int32)
+    out_secs = np.empty(m, dtype=np.float32)
     kept = 0
     for k in range(m):
         f = active_out[k]
@@ -541,4 +542,9 @@ def track_still(
         out_cols[kept] = c
         out_secs[kept] = (last[rr, cc] - first[rr, cc]) / 1e9
         kept += 1
-    return kept
+    return (
+        active_out[:kept].copy(),
+        out_rows[:kept].copy(),
+        out_cols[:kept].copy(),
+        out_secs[:kept].copy(),
+    )

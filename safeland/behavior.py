@@ -43,7 +43,7 @@ from .config import SafelandConfig
 from .decision import Command, CommandKind, Event, Phase
 from .operator import Abort, ClearOverride, OperatorCommand, Pause, Resume, SelectSpot
 from .pipeline import BehaviorInput, BehaviorOutput, ZoneChecker
-from .spots import LandingSpot, ZoneCheck, history_key, select_spot
+from .spots import LandingSpot, ZoneCheck, select_spot
 
 __all__ = ["FlightState", "LandingTree", "INTERVENTION_KINDS"]
 
@@ -662,29 +662,19 @@ class LandingTree:
         )
 
     def _in_history(self) -> tuple[LandingSpot | None, LandingSpot | None]:
-        """The history's best usable spots (guard ring clear, someone in the ring) that are not
-        near any rejected entry (entries drift as they are re-sighted, so a rejected spot can
-        reappear as a new entry next to the old one)."""
+        """The history's best usable spot with a clear guard ring, else (None, its best with
+        someone in the ring); zone checks stop at the first clear one."""
         tk = self._tick_ctx
-        hist = tk.inp.history
         xyz = tk.xyz_m
-        best: list[LandingSpot | None] = [None, None]
-        best_key: list[tuple[float, int, float] | None] = [None, None]
-        for e in hist.entries:
-            s = e.spot
-            if e.sightings <= 0 or not e.available(tk.stamp_ns):
-                continue
-            if hist.is_rejected(s.x_m, s.y_m, tk.stamp_ns):
-                continue
+        near = (xyz[0], xyz[1]) if xyz is not None else None
+        ringed: LandingSpot | None = None
+        for s in tk.inp.history.ranked(tk.stamp_ns, rank=self._rank, near_xy_m=near):
             ok = self._usable(s, from_history=True)
-            if ok is None:
-                continue
-            key = history_key(s, self._rank, (xyz[0], xyz[1]) if xyz is not None else None)
-            i = 0 if ok else 1
-            k = best_key[i]
-            if k is None or key > k:
-                best[i], best_key[i] = s, key
-        return best[0], best[1]
+            if ok:
+                return s, None
+            if ok is not None and ringed is None:
+                ringed = s
+        return None, ringed
 
     def _choose(self, *, history: bool) -> tuple[LandingSpot, str] | None:
         """The spot to fly to and its source: a clear-ring spot in view, then one from the
@@ -798,7 +788,7 @@ class LandingTree:
             st.leg_start_xy = (xyz[0], xyz[1])
             st.legs += 1
             if st.legs % 2 == 0:
-                st.leg_m += 20.0
+                st.leg_m += _FIRST_LEG_M  # legs 20, 20, 40, 40, 60, ... m
         heading = st.heading_rad or 0.0
         lead = self.bcfg.search_speed_m_s * 1.0  # a carrot one second ahead
         self._setpoint(

@@ -486,11 +486,7 @@ class GroundMap:
         self._still_frame = self.frame_index
         i0, j0 = self.origin_ij or (0, 0)
         r0, r1, c0, c1 = self._block if self._block is not None else (0, 0, 0, 0)
-        cap = self._still_active.size + (r1 - r0) * (c1 - c0)
-        active = np.empty(cap, dtype=np.int64)
-        rows, cols = np.empty(cap, dtype=np.int32), np.empty(cap, dtype=np.int32)
-        secs = np.empty(cap, dtype=np.float32)
-        k = _kernels.track_still(
+        self._still_active, rows, cols, secs = _kernels.track_still(
             classes,
             observed,
             r0,
@@ -505,10 +501,5 @@ class GroundMap:
             self._still_active,
             self.stamp_ns,
             STILL_GRACE_NS,
-            active,
-            rows,
-            cols,
-            secs,
         )
-        self._still_active = active[:k].copy()
-        self._still_cells = StillCells(rows[:k].copy(), cols[:k].copy(), secs[:k].copy())
+        self._still_cells = StillCells(rows, cols, secs)

@@ -361,6 +361,28 @@ class SpotHistory:
             for e in self._entries
         )
 
+    def ranked(
+        self,
+        stamp_ns: int,
+        *,
+        rank: dict[int, int],
+        near_xy_m: tuple[float, float] | None = None,
+    ) -> list[LandingSpot]:
+        """The spots to reroute to, best first (`history_key`): every entry seen at least once
+        that is not within the merge radius of a currently rejected one (entries drift as they
+        are re-sighted, so a rejected spot can reappear as a new entry next to the old one)."""
+        rejected = [e.spot for e in self._entries if not e.available(stamp_ns)]
+        avail = [
+            e.spot
+            for e in self._entries
+            if e.sightings > 0
+            and not any(
+                r.distance_to(e.spot.x_m, e.spot.y_m) <= self.merge_radius_m for r in rejected
+            )
+        ]
+        avail.sort(key=lambda s: history_key(s, rank, near_xy_m), reverse=True)
+        return avail
+
     def best(
         self,
         stamp_ns: int,
@@ -368,13 +390,10 @@ class SpotHistory:
         safe_classes: Sequence[int],
         near_xy_m: tuple[float, float] | None = None,
     ) -> LandingSpot | None:
-        """The best available spot: largest clearance; ties broken by distance to `near_xy_m`."""
+        """The first of `ranked`: largest clearance; ties broken by distance to `near_xy_m`."""
         rank = {int(c): i for i, c in enumerate(safe_classes)}
-        avail = [e.spot for e in self._entries if e.available(stamp_ns) and e.sightings > 0]
-        if not avail:
-            return None
-
-        return max(avail, key=lambda s: history_key(s, rank, near_xy_m))
+        spots = self.ranked(stamp_ns, rank=rank, near_xy_m=near_xy_m)
+        return spots[0] if spots else None
 
 
 def history_key(

@@ -123,6 +123,18 @@ def test_history_merges_repeated_sightings_within_r_safe():
     assert h.best(50, safe_classes=SAFE).x_m == 11.0
 
 
+def test_history_leaves_out_entries_that_drifted_next_to_a_rejected_one():
+    h = SpotHistory(merge_radius_m=3.0)
+    h.add([LandingSpot(0.0, 0.0, 5.0, Cls.GRASS), LandingSpot(5.0, 0.0, 4.0, Cls.GRASS)], 1)
+    h.add([LandingSpot(2.6, 0.0, 4.0, Cls.GRASS)], 2)  # re-sighted: the second entry drifts in
+    assert len(h) == 2 and h.entries[1].spot.x_m == 2.6
+    rank = {int(c): i for i, c in enumerate(SAFE)}
+    assert [s.x_m for s in h.ranked(3, rank=rank)] == [0.0, 2.6]
+    h.reject(0.0, 0.0, 3, until_ns=100, reason="person in zone")
+    assert h.ranked(50, rank=rank) == [] and h.best(50, safe_classes=SAFE) is None
+    assert [s.x_m for s in h.ranked(100, rank=rank)] == [0.0, 2.6]
+
+
 def test_zone_checks():
     snap, (x, y) = disc_map(8.0, centre=(0.0, 0.0))
     kw = dict(r_safe_m=3.0, safe_classes=SAFE)
