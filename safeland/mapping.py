@@ -60,7 +60,8 @@ def fuse_observed(
     alpha: float,
     person_rule: str = "certain",
     prior_floor: float = 0.05,
-) -> F32:
+    dtype: npt.DTypeLike = np.float32,
+) -> npt.NDArray[np.floating]:
     """Bayes update + EMA for observed cells; class axis last.
 
     `Q` is the prior normalised (uniform where it holds no evidence) mixed with `prior_floor` of a
@@ -73,11 +74,12 @@ def fuse_observed(
     Args:
         prior: `M_{t-1}` (..., C), values in [0, 1], per-cell sum <= 1.
         likelihood: projected softmax (..., C); any non-negative values (all zeros allowed).
+        dtype: the arithmetic's precision (float64 for an exact reference).
     Returns:
-        `M_t` (..., C) float32.
+        `M_t` (..., C) in `dtype`.
     """
-    M = np.asarray(prior, dtype=np.float32)
-    L = np.array(likelihood, dtype=np.float32, copy=True)
+    M = np.asarray(prior, dtype=dtype)
+    L = np.array(likelihood, dtype=dtype, copy=True)
     C = M.shape[-1]
     if L.shape != M.shape:
         raise InvalidInputError(f"fusion: likelihood shape {L.shape} != map shape {M.shape}")
@@ -97,14 +99,16 @@ def fuse_observed(
     norm = LQ.sum(axis=-1, keepdims=True)
     P = np.where(norm > _EPS, LQ / np.maximum(norm, _EPS), 0.0)
     out = alpha * M + (1.0 - alpha) * P
-    return np.clip(out, 0.0, 1.0).astype(np.float32)
+    return np.clip(out, 0.0, 1.0).astype(dtype)
 
 
-def decay_unobserved(values: npt.ArrayLike, *, alpha: float, frames: int = 1) -> F32:
+def decay_unobserved(
+    values: npt.ArrayLike, *, alpha: float, frames: int = 1, dtype: npt.DTypeLike = np.float32
+) -> npt.NDArray[np.floating]:
     """Linear decay of every class but person for cells out of view; class axis last."""
-    M = np.array(values, dtype=np.float32, copy=True)
+    M = np.array(values, dtype=dtype, copy=True)
     keep = M[..., PERSON].copy()
-    M = np.maximum(M - np.float32(alpha * frames), 0.0)
+    M = np.maximum(M - M.dtype.type(alpha * frames), 0.0)
     M[..., PERSON] = keep
     return M
 

@@ -218,9 +218,10 @@ class EagerReference:
     """DESIGN step 4 written literally: a dense map in map coordinates, shifted by copying,
     every unobserved cell decayed every frame."""
 
-    def __init__(self, n: int):
+    def __init__(self, n: int, dtype=np.float32):
         self.n = n
-        self.M = np.zeros((n, n, C), np.float32)
+        self.dtype = dtype
+        self.M = np.zeros((n, n, C), dtype)
         self.origin = None
 
     def step(self, origin, observed, L):
@@ -237,8 +238,11 @@ class EagerReference:
             self.M = new
         self.origin = origin
         obs = observed
-        self.M[~obs] = decay_unobserved(self.M[~obs], alpha=ALPHA)
-        self.M[obs] = fuse_observed(self.M[obs], np.broadcast_to(L, (obs.sum(), C)), alpha=ALPHA)
+        d = self.dtype
+        self.M[~obs] = decay_unobserved(self.M[~obs], alpha=ALPHA, dtype=d)
+        self.M[obs] = fuse_observed(
+            self.M[obs], np.broadcast_to(L, (obs.sum(), C)), alpha=ALPHA, dtype=d
+        )
 
 
 @settings(max_examples=60, deadline=None)
@@ -256,7 +260,8 @@ class EagerReference:
 )
 def test_compiled_map_equals_the_eager_reference(steps):
     g = small_map(10.0, 0.5)
-    ref = EagerReference(g.n)
+    ref = EagerReference(g.n, np.float64)  # the literal rule, exact but for float64 rounding
+    ref32 = EagerReference(g.n)  # the same in float32: how far rounding alone moves it
     x = y = 0.0
     for t, (dx, dy, agl, L) in enumerate(steps):
         x += dx * 0.5
@@ -264,16 +269,23 @@ def test_compiled_map_equals_the_eager_reference(steps):
         g.update(constant_obs(L, x=x, y=y, agl=agl), (x, y), t)
         snap = g.snapshot()
         ref.step(g.origin_ij, snap.observed, L)
-        # both in float32 but in another order (the lazy decay subtracts alpha * k once, the
-        # reference alpha k times): on a prior that has all but decayed away the rounding is
-        # relative to its tiny sum, hence rtol (a wrong rule is off by far more)
-        np.testing.assert_allclose(g.probabilities(), ref.M, atol=2e-5, rtol=1e-4)
+        ref32.step(g.origin_ij, snap.observed, L)
+        # the compiled map is float32 in another order (the lazy decay subtracts alpha * k once,
+        # the reference alpha k times). Where a value sits just above alpha * k the decay
+        # cancels most of it and the next update normalises what is left, so one float32
+        # rounding grows a thousandfold: the literal rule itself in float32 (ref32) moves as
+        # far there. The map must be as close to exact as that, within a factor 8; elsewhere
+        # atol / rtol hold (a wrong rule is off by far more than either)
+        rounding = np.abs(ref32.M - ref.M)
+        err = np.abs(g.probabilities() - ref.M)
+        tol = 2e-5 + 1e-4 * np.abs(ref.M) + 8.0 * rounding
+        assert (err <= tol).all(), (t, np.argwhere(err > tol)[:3], err.max())
     expected = filtered_classes(ref.M, threshold=0.25)
     got = g.classes()
     # classes agree wherever the decision is not a floating-point tie
     srt = np.sort(ref.M, axis=-1)
     margin = np.minimum(srt[..., -1] - srt[..., -2], np.abs(srt[..., -1] - 0.25))
-    clear = margin > 1e-4
+    clear = margin > 1e-4 + 16.0 * rounding.max(axis=-1)
     np.testing.assert_array_equal(got[clear], expected[clear])
 
 
