@@ -31,8 +31,10 @@ demo: $(STAMP)
 	$(VENV)/bin/safeland demo $(ARGS)
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check safeland webui tests
+	$(VENV)/bin/ruff check safeland webui tests tools
+	$(VENV)/bin/ruff format --check safeland webui tests tools
 	$(VENV)/bin/mypy safeland
+	$(VENV)/bin/lint-imports
 
 test: $(STAMP) browser lint
 	$(VENV)/bin/pytest -q $(PYTEST_ARGS)

@@ -15,14 +15,13 @@ from typing import Any
 
 import viser
 
-from safeland.errors import ConfigError
-
-from .gate import OperatorGate
-from .operator_cmds import Abort, ClearOverride, Pause, Resume, SelectSpot
-from .panels import Panels
-from .scene import SceneLayers
-from .session import DemoSettings, NewLanding, OperatorRequest, SnapshotSource, UnlockEvent
-from .snapshot import Snapshot
+from safeland.core.errors import ConfigError
+from webui.gate import OperatorGate
+from webui.operator_cmds import Abort, ClearOverride, Pause, Resume, SelectSpot
+from webui.panels import Panels
+from webui.scene import SceneLayers
+from webui.session import DemoSettings, NewLanding, OperatorRequest, SnapshotSource, UnlockEvent
+from webui.snapshot import Snapshot
 
 __all__ = ["GroundStation", "check_bind_host", "is_loopback"]
 

@@ -10,13 +10,14 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Protocol
 
-from safeland.config import SafelandConfig
-from safeland.errors import ConfigError
-
-from .app import GroundStation, check_bind_host
-from .gate import OperatorGate, generate_pin
-from .recording import recorder_factory
-from .session import DemoSettings, Loop, Session
+from safeland.core.config import SafelandConfig
+from safeland.core.errors import ConfigError
+from safeland.segmentation.backends import shipped_model_dir
+from safeland.sim.world import SCENES
+from webui.app import GroundStation, check_bind_host
+from webui.gate import OperatorGate, generate_pin
+from webui.recording import recorder_factory
+from webui.session import DemoSettings, Loop, Session
 
 __all__ = [
     "DemoApp",
@@ -31,23 +32,9 @@ __all__ = [
 def demo_choices() -> dict[str, tuple[str, ...]]:
     """Segmenters and scenes the demo offers (what this installation can run)."""
     segs = ["truth", "noisy"]
-    try:
-        from safeland.segmentation.backends import shipped_model_dir
-
-        if shipped_model_dir().exists():
-            segs.insert(0, "model")
-    except ImportError:
-        pass
-    scenes: tuple[str, ...] = ("park", "suburb")
-    try:
-        from safeland.sim import world as sim_world
-
-        names = getattr(sim_world, "SCENES", None)
-        if names:
-            scenes = tuple(names)
-    except ImportError:
-        pass
-    return {"segmenter": tuple(segs), "scene": scenes}
+    if shipped_model_dir().exists():
+        segs.insert(0, "model")
+    return {"segmenter": tuple(segs), "scene": tuple(SCENES)}
 
 
 def loop_factory(

@@ -1,4 +1,4 @@
-"""The page for `safeland live`: the same ground-station page over a `safeland.io.live.LiveLoop`.
+"""The page for `safeland live`: the same ground-station page over a `safeland.drive.live.LiveLoop`.
 
 `safeland live` (the MAVLink command) builds the loop and calls `serve`; the session steps the
 loop (each step waits for the next camera frame), the page draws, operator commands go back
@@ -14,11 +14,10 @@ import time
 import webbrowser
 from typing import Any
 
-from safeland.config import SafelandConfig
-
-from .app import GroundStation, check_bind_host
-from .gate import OperatorGate, generate_pin
-from .session import DemoSettings, Session
+from safeland.core.config import SafelandConfig
+from webui.app import GroundStation, check_bind_host
+from webui.gate import OperatorGate, generate_pin
+from webui.session import DemoSettings, Session
 
 __all__ = ["serve"]
 

@@ -1,7 +1,7 @@
-"""Operator commands the page sends (re-exported from `safeland.operator`)."""
+"""Operator commands the page sends (re-exported from `safeland.core.operator`)."""
 
 from __future__ import annotations
 
-from safeland.operator import Abort, ClearOverride, OperatorCommand, Pause, Resume, SelectSpot
+from safeland.core.operator import Abort, ClearOverride, OperatorCommand, Pause, Resume, SelectSpot
 
 __all__ = ["Abort", "ClearOverride", "OperatorCommand", "Pause", "Resume", "SelectSpot"]

@@ -16,10 +16,9 @@ import numpy as np
 import numpy.typing as npt
 import viser
 
-from safeland.classes import CLASS_NAMES, PALETTE_RGB, colorize
-from safeland.decision import Phase
-
-from .snapshot import Snapshot
+from safeland.core.classes import CLASS_NAMES, PALETTE_RGB, colorize
+from safeland.core.decision import Phase
+from webui.snapshot import Snapshot
 
 __all__ = [
     "Panels",

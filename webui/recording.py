@@ -1,12 +1,10 @@
-"""The recorder the demo writes to (`safeland.io.recorder.Recorder`), one file per landing."""
+"""The recorder the demo writes to (`safeland.recording.recorder.Recorder`), one file a landing."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
-
-from safeland.errors import RecordingError
 
 __all__ = ["recorder_factory"]
 
@@ -20,10 +18,8 @@ def recorder_factory(path: str | Path) -> Callable[[int], Any]:
     base = Path(path)
 
     def make(landing: int) -> Any:
-        try:
-            from safeland.io.recorder import Recorder
-        except ImportError as err:
-            raise RecordingError("--record: safeland.io.recorder is not available") from err
+        from safeland.recording.recorder import Recorder
+
         out = base if landing == 0 else base.with_name(f"{base.stem}-{landing}{base.suffix}")
         return Recorder(out)
 

@@ -23,17 +23,16 @@ import numpy as np
 import numpy.typing as npt
 import viser
 
-from safeland.camera import PinholeCamera
-from safeland.classes import CLASS_NAMES
-from safeland.config import SafelandConfig
-from safeland.decision import Command, Decision, Event, Phase
-from safeland.errors import SafelandError
-from safeland.pipeline import Frame, LandingPipeline
-from safeland.spots import HistoryEntry, LandingSpot
-
-from .scene import ring_segments
-from .session import INTERVENTION_KINDS, _IntrusionClock
-from .snapshot import LogLine, Snapshot
+from safeland.core.camera import PinholeCamera
+from safeland.core.classes import CLASS_NAMES
+from safeland.core.config import SafelandConfig
+from safeland.core.decision import Command, Decision, Event, Phase
+from safeland.core.errors import SafelandError
+from safeland.core.pipeline import Frame, LandingPipeline
+from safeland.core.spots import HistoryEntry, LandingSpot
+from webui.scene import ring_segments
+from webui.session import INTERVENTION_KINDS, _IntrusionClock
+from webui.snapshot import LogLine, Snapshot
 
 __all__ = [
     "ReplayApp",
@@ -146,13 +145,9 @@ def make_pipeline(config: SafelandConfig, *, has_truth: bool) -> LandingPipeline
     if not has_truth and seg_cfg.backend in ("truth", "noisy"):
         seg_cfg = replace(seg_cfg, backend="model")
     segmenter = make_segmenter(seg_cfg)
-    behavior: Any = None
-    try:
-        from safeland.behavior import LandingTree
+    from safeland.behavior.tree import LandingTree
 
-        behavior = LandingTree(config)
-    except ImportError:
-        behavior = None
+    behavior = LandingTree(config)
     return LandingPipeline(config, segmenter=segmenter, behavior=behavior)
 
 
@@ -361,7 +356,7 @@ class ReplaySession:
         path = self.flight_path
 
         def work() -> None:
-            from safeland.io.reader import open_flight
+            from safeland.recording.reader import open_flight
 
             try:
                 flight = open_flight(path, config=cfg)
@@ -645,7 +640,7 @@ def load_flight(
     Raises:
         RecordingError: not a recording, no camera or pose (one line).
     """
-    from safeland.io.reader import open_flight
+    from safeland.recording.reader import open_flight
 
     flight = open_flight(path, config=config)
     total = flight.camera_count or None
@@ -667,8 +662,8 @@ def build_replay(
     progress: bool = True,
 ) -> ReplayApp:
     """Load a flight, start the replay thread and serve the page."""
-    from .app import GroundStation
-    from .gate import OperatorGate
+    from webui.app import GroundStation
+    from webui.gate import OperatorGate
 
     cfg = config or SafelandConfig()
     frames = load_flight(path, cfg, progress=progress)

@@ -13,13 +13,12 @@ import numpy as np
 import numpy.typing as npt
 import viser
 
-from safeland.classes import colorize
-from safeland.decision import CommandKind
-from safeland.geometry import quat_from_rot
-from safeland.mapping import known_bounds
-from safeland.spots import LandingSpot
-
-from .snapshot import Snapshot
+from safeland.core.classes import colorize
+from safeland.core.decision import CommandKind
+from safeland.core.geometry import quat_from_rot
+from safeland.core.mapping import known_bounds
+from safeland.core.spots import LandingSpot
+from webui.snapshot import Snapshot
 
 __all__ = ["SceneLayers", "grid_segments", "map_rgba", "ring_segments"]
 

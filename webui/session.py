@@ -21,15 +21,14 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from safeland.config import SafelandConfig
-from safeland.decision import Decision, Event, Phase
-from safeland.errors import SafelandError
-from safeland.pipeline import Frame
-from safeland.spots import LandingSpot
-
-from .gate import OperatorGate
-from .operator_cmds import OperatorCommand, SelectSpot
-from .snapshot import LogLine, Snapshot
+from safeland.core.config import SafelandConfig
+from safeland.core.decision import Decision, Event, Phase
+from safeland.core.errors import SafelandError
+from safeland.core.pipeline import Frame
+from safeland.core.spots import LandingSpot
+from webui.gate import OperatorGate
+from webui.operator_cmds import OperatorCommand, SelectSpot
+from webui.snapshot import LogLine, Snapshot
 
 __all__ = [
     "DemoSettings",
@@ -69,7 +68,7 @@ class Loop(Protocol):
 
 
 class Recorder(Protocol):
-    """The part of `safeland.io.recorder.Recorder` the session uses."""
+    """The part of `safeland.recording.recorder.Recorder` the session uses."""
 
     def write_operator_command(self, *args: Any, **kwargs: Any) -> None: ...
     def close(self) -> None: ...

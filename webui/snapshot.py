@@ -8,9 +8,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from safeland.camera import PinholeCamera
-from safeland.decision import Command, Event, Phase
-from safeland.spots import HistoryEntry, LandingSpot
+from safeland.core.camera import PinholeCamera
+from safeland.core.decision import Command, Event, Phase
+from safeland.core.spots import HistoryEntry, LandingSpot
 
 __all__ = ["LogLine", "Snapshot"]
 

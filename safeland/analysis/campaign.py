@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InvalidInputError
-from . import svg
-from .html import fmt, page, table
+from safeland.analysis import svg
+from safeland.analysis.html import fmt, page, table
+from safeland.core.errors import InvalidInputError
 
 __all__ = [
     "PAPER",

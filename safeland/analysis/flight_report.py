@@ -9,11 +9,11 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from ..classes import CLASS_NAMES, DYNAMIC_CLASSES, PALETTE_RGB, UNKNOWN
-from . import svg
-from .html import fmt, page, png_data_uri, table
-from .metrics import FlightMetrics, min_distance_m, zone_dynamic_cells
-from .streams import FlightStreams, GridSample
+from safeland.analysis import svg
+from safeland.analysis.html import fmt, page, png_data_uri, table
+from safeland.analysis.metrics import FlightMetrics, min_distance_m, zone_dynamic_cells
+from safeland.analysis.streams import FlightStreams, GridSample
+from safeland.core.classes import CLASS_NAMES, DYNAMIC_CLASSES, PALETTE_RGB, UNKNOWN
 
 __all__ = ["PHASE_COLORS", "flight_report_html", "render_grid"]
 

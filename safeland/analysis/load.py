@@ -1,8 +1,8 @@
-"""Read a recorded flight into `FlightStreams` through `safeland.io` (its reader and sources).
+"""Read a recorded flight into `FlightStreams` through `safeland.recording` (reader, sources).
 
 The reader (`open_flight`) gives the pose track, AGL, states, events, truth people and the
 recorded segmentation per frame; the map grids (`foxglove_msgs/msg/Grid` on `/safeland/map`) come
-from the same file through `safeland.io.sources.open_source`.
+from the same file through `safeland.recording.sources.open_source`.
 """
 
 from __future__ import annotations
@@ -16,12 +16,18 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from ..classes import DYNAMIC_CLASSES
-from ..config import SafelandConfig
-from ..errors import RecordingError, SafelandWarning
-from ..geometry import pixels_to_ground
-from ..pipeline import Frame
-from .streams import EventSample, FlightStreams, FrameSample, GridSample, StateSample
+from safeland.analysis.streams import (
+    EventSample,
+    FlightStreams,
+    FrameSample,
+    GridSample,
+    StateSample,
+)
+from safeland.core.classes import DYNAMIC_CLASSES
+from safeland.core.config import SafelandConfig
+from safeland.core.errors import RecordingError, SafelandWarning
+from safeland.core.geometry import pixels_to_ground
+from safeland.core.pipeline import Frame
 
 __all__ = ["GRID_TYPE", "decode_grid", "iter_grids", "load_flight_streams"]
 
@@ -77,7 +83,7 @@ def decode_grid(msg: Any, stamp_ns: int) -> GridSample | None:
 
 def iter_grids(path: str | Path, topic: str | None = None) -> Iterator[GridSample]:
     """Every map grid in a recording (on `topic`, else on every Grid topic under /safeland/)."""
-    from ..io.sources import DecodeError, open_source
+    from safeland.recording.sources import DecodeError, open_source
 
     src = open_source(path)
     try:
@@ -108,7 +114,7 @@ def load_flight_streams(
         RecordingError: missing file, not a recording, or a recording without SafeLand outputs
             (`/safeland/state` or `/safeland/events`).
     """
-    from ..io.reader import open_flight
+    from safeland.recording.reader import open_flight
 
     p = Path(path)
     with warnings.catch_warnings(record=True) as caught:

@@ -40,9 +40,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from ..classes import DEFAULT_SAFE_CLASSES
-from ..spots import check_zone
-from .streams import EventSample, FlightStreams, FrameSample, GridSample
+from safeland.analysis.streams import EventSample, FlightStreams, FrameSample, GridSample
+from safeland.core.classes import DEFAULT_SAFE_CLASSES
+from safeland.core.spots import check_zone
 
 __all__ = [
     "DESCENDING_PHASES",
@@ -227,7 +227,7 @@ def _seg_in_zone(f: FrameSample, spot: tuple[float, float], r_m: float) -> bool:
 
 
 def zone_dynamic_cells(g: GridSample, spot: tuple[float, float], r_m: float) -> int:
-    """Dynamic-class cells of a map grid within `r_m` of a spot (`safeland.spots.check_zone`)."""
+    """Dynamic-class cells of a map grid within `r_m` of a spot (`spots.check_zone`)."""
     zc = check_zone(g.snapshot(), spot[0], spot[1], r_safe_m=r_m, safe_classes=DEFAULT_SAFE_CLASSES)
     return zc.dynamic_cells
 

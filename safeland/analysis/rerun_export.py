@@ -29,10 +29,10 @@ from typing import Any
 
 import numpy as np
 
-from ..classes import CLASS_NAMES, PALETTE_RGB, UNKNOWN
-from ..config import SafelandConfig
-from ..errors import RecordingError, SafelandWarning
-from ..geometry import quat_from_rot
+from safeland.core.classes import CLASS_NAMES, PALETTE_RGB, UNKNOWN
+from safeland.core.config import SafelandConfig
+from safeland.core.errors import RecordingError, SafelandWarning
+from safeland.core.geometry import quat_from_rot
 
 __all__ = ["export_rerun"]
 
@@ -56,9 +56,9 @@ def export_rerun(
     """
     import rerun as rr
 
-    from ..io.reader import open_flight
-    from .load import iter_grids, load_flight_streams
-    from .metrics import flight_metrics
+    from safeland.analysis.load import iter_grids, load_flight_streams
+    from safeland.analysis.metrics import flight_metrics
+    from safeland.recording.reader import open_flight
 
     cfg = config or SafelandConfig()
     p, out_p = Path(path), Path(out)

@@ -1,7 +1,7 @@
 """Decoded message streams of one recorded flight, the input of the flight metrics.
 
 Plain records, no I/O: `safeland.analysis.load` fills them from a recording through
-`safeland.io`; tests may build them directly.
+`safeland.recording`; tests may build them directly.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from ..mapping import MapSnapshot
+from safeland.core.mapping import MapSnapshot
 
 __all__ = ["EventSample", "FlightStreams", "FrameSample", "GridSample", "StateSample"]
 
@@ -129,7 +129,7 @@ class GridSample:
     z_ground_m: float = 0.0
 
     def snapshot(self) -> MapSnapshot:
-        """As a `MapSnapshot`, so `safeland.spots.check_zone` applies."""
+        """As a `MapSnapshot`, so `safeland.core.spots.check_zone` applies."""
         return MapSnapshot(
             classes=self.classes,
             origin_xy_m=self.origin_xy_m,

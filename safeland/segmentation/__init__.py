@@ -7,10 +7,10 @@ import torch / onnxruntime lazily.
 
 from __future__ import annotations
 
-from .base import Segmentation, Segmenter
-from .factory import BACKENDS, make_segmenter
-from .preprocess import Preprocessing
-from .truth import TruthSegmenter, one_hot_downsample
+from safeland.core.segmenter import Segmentation, Segmenter
+from safeland.segmentation.factory import BACKENDS, make_segmenter
+from safeland.segmentation.preprocess import Preprocessing
+from safeland.segmentation.truth import TruthSegmenter, one_hot_downsample
 
 __all__ = [
     "BACKENDS",

@@ -13,13 +13,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
-from ..errors import SegmentationError
-from .base import Segmentation
-from .model import ONNX_FILE, quiet_hf
-from .preprocess import Preprocessing, check_image
+from safeland.core.errors import SegmentationError
+from safeland.core.segmenter import Segmentation
+from safeland.segmentation.model import ONNX_FILE, quiet_hf
+from safeland.segmentation.preprocess import Preprocessing, check_image
 
 if TYPE_CHECKING:
-    from ..pipeline import Frame
+    from safeland.core.pipeline import Frame
 
 __all__ = ["OnnxSegmenter", "SegformerSegmenter", "shipped_model_dir"]
 

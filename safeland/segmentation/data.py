@@ -10,8 +10,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from ..errors import SegmentationError
-from .labels import dataset_of, map_labels
+from safeland.core.errors import SegmentationError
+from safeland.segmentation.labels import dataset_of, map_labels
 
 __all__ = ["LabelledImage", "find_pairs", "find_sequences", "load_pair"]
 

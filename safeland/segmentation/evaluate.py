@@ -9,8 +9,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from ..classes import CLASS_NAMES, NUM_CLASSES, Cls
-from .data import LabelledImage
+from safeland.core.classes import CLASS_NAMES, NUM_CLASSES, Cls
+from safeland.segmentation.data import LabelledImage
 
 __all__ = ["ConfusionMatrix", "PersonInstances", "evaluate_images", "upsample_argmax"]
 

@@ -1,64 +1,93 @@
-"""`make_segmenter(cfg)`: the one place that turns a `SegmentationConfig` into a backend."""
+"""`make_segmenter(cfg)`: the one place that turns a `SegmentationConfig` into a backend.
+
+Backends are a registry: the model backends and `truth` register here; the simulator registers
+`noisy` when `safeland.sim` is imported (so this package never imports the simulator).
+"""
 
 from __future__ import annotations
 
-import importlib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from ..config import SegmentationConfig
-from ..errors import SegmentationError
-from .base import Segmenter
-from .truth import TruthSegmenter
+from safeland.core.config import SegmentationConfig
+from safeland.core.errors import SegmentationError
+from safeland.core.segmenter import Segmenter
+from safeland.segmentation.truth import TruthSegmenter
 
-__all__ = ["BACKENDS", "make_segmenter"]
+__all__ = ["BACKENDS", "SegmenterBuilder", "make_segmenter", "register_backend"]
 
 #: Backend names `make_segmenter` accepts (the values of `segmentation.backend`).
 BACKENDS = ("truth", "noisy", "model", "segformer", "onnx")
 
-#: Where the simulator's noisy segmenter lives ("module:class"); it takes keyword arguments.
-NOISY_SEGMENTER = "safeland.sim.segmenters:NoisySegmenter"
+#: builds a backend from its config section and backend-specific keyword arguments
+SegmenterBuilder = Callable[..., Segmenter]
+
+_BUILDERS: dict[str, SegmenterBuilder] = {}
+
+#: who registers a backend that is not built in (named in the error when it is missing)
+_PLUGIN_OF = {"noisy": "safeland.sim"}
+
+
+def register_backend(name: str, builder: SegmenterBuilder) -> None:
+    """Make `segmentation.backend = name` build with `builder(cfg, **kwargs)`.
+
+    Raises:
+        ValueError: `name` is not one of `BACKENDS`.
+    """
+    if name not in BACKENDS:
+        raise ValueError(f"unknown segmentation backend {name!r}; one of {', '.join(BACKENDS)}")
+    _BUILDERS[name] = builder
 
 
 def make_segmenter(cfg: SegmentationConfig, **kwargs: Any) -> Segmenter:
     """Build the configured segmenter.
 
     Backends: "truth" (the frame's truth ids at 1/4), "noisy" (the simulator's noisy truth; extra
-    keyword arguments such as `seed` go to it), "model" (the shipped model, onnxruntime, or torch
-    when onnxruntime is missing; `model_path` may name another model folder), "segformer" (a
-    `save_pretrained` folder in `model_path`), "onnx" (an .onnx file, or a folder holding
-    model.onnx, in `model_path`). Threads come from `cfg.threads`.
+    keyword arguments such as `seed` go to it), "model" (the shipped model, onnxruntime;
+    `model_path` may name another model folder), "segformer" (a `save_pretrained` folder in
+    `model_path`),
+    "onnx" (an .onnx file, or a folder holding model.onnx, in `model_path`). Threads come from
+    `cfg.threads`.
 
     Raises:
         SegmentationError: unknown backend, missing model path, or a model that cannot be loaded.
     """
-    backend = cfg.backend
-    if backend == "truth":
-        return TruthSegmenter(downsample=int(kwargs.get("downsample", 4)))
-    if backend == "noisy":
-        mod_name, cls_name = NOISY_SEGMENTER.split(":")
-        try:
-            cls = getattr(importlib.import_module(mod_name), cls_name)
-        except (ImportError, AttributeError) as err:
-            raise SegmentationError(
-                f"noisy: the simulator's noisy segmenter is not available ({err})"
-            ) from err
-        return cls(**kwargs)  # type: ignore[no-any-return]
-    from .backends import OnnxSegmenter, SegformerSegmenter, shipped_model_dir
-
-    if backend == "model":
-        folder = Path(cfg.model_path) if cfg.model_path else shipped_model_dir()
-        try:
-            importlib.import_module("onnxruntime")
-        except ImportError:
-            return SegformerSegmenter(folder, threads=cfg.threads)
-        return OnnxSegmenter(folder, threads=cfg.threads)
-    if backend in ("segformer", "onnx"):
-        if not cfg.model_path:
-            raise SegmentationError(f"segmentation.model_path: the {backend} backend needs a model")
-        if backend == "segformer":
-            return SegformerSegmenter(cfg.model_path, threads=cfg.threads)
-        return OnnxSegmenter(cfg.model_path, threads=cfg.threads)
+    builder = _BUILDERS.get(cfg.backend)
+    if builder is not None:
+        return builder(cfg, **kwargs)
+    if cfg.backend in _PLUGIN_OF:
+        raise SegmentationError(
+            f"segmentation.backend: {cfg.backend!r} is registered by {_PLUGIN_OF[cfg.backend]}, "
+            "which is not loaded"
+        )
     raise SegmentationError(
-        f"segmentation.backend: unknown backend {backend!r}; one of {', '.join(BACKENDS)}"
+        f"segmentation.backend: unknown backend {cfg.backend!r}; one of {', '.join(BACKENDS)}"
     )
+
+
+def _truth(cfg: SegmentationConfig, *, downsample: int = 4, **_: Any) -> Segmenter:
+    return TruthSegmenter(downsample=int(downsample))
+
+
+def _model(cfg: SegmentationConfig, **_: Any) -> Segmenter:
+    from safeland.segmentation.backends import OnnxSegmenter, shipped_model_dir
+
+    folder = Path(cfg.model_path) if cfg.model_path else shipped_model_dir()
+    return OnnxSegmenter(folder, threads=cfg.threads)
+
+
+def _from_path(cfg: SegmentationConfig, **_: Any) -> Segmenter:
+    from safeland.segmentation.backends import OnnxSegmenter, SegformerSegmenter
+
+    if not cfg.model_path:
+        raise SegmentationError(f"segmentation.model_path: the {cfg.backend} backend needs a model")
+    if cfg.backend == "segformer":
+        return SegformerSegmenter(cfg.model_path, threads=cfg.threads)
+    return OnnxSegmenter(cfg.model_path, threads=cfg.threads)
+
+
+register_backend("truth", _truth)
+register_backend("model", _model)
+register_backend("segformer", _from_path)
+register_backend("onnx", _from_path)

@@ -21,8 +21,8 @@ from typing import Final
 import numpy as np
 import numpy.typing as npt
 
-from ..classes import Cls
-from ..errors import SegmentationError
+from safeland.core.classes import Cls
+from safeland.core.errors import SegmentationError
 
 __all__ = [
     "AEROSCAPES_NAMES",

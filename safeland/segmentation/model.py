@@ -8,9 +8,9 @@ import os
 from pathlib import Path
 from typing import Any
 
-from ..classes import CLASS_NAMES, NUM_CLASSES
-from ..errors import SegmentationError
-from .preprocess import Preprocessing
+from safeland.core.classes import CLASS_NAMES, NUM_CLASSES
+from safeland.core.errors import SegmentationError
+from safeland.segmentation.preprocess import Preprocessing
 
 __all__ = [
     "ARCHITECTURES",

@@ -16,8 +16,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from ..classes import CLASS_NAMES, NUM_CLASSES
-from ..errors import SegmentationError
+from safeland.core.classes import CLASS_NAMES, NUM_CLASSES
+from safeland.core.errors import SegmentationError
 
 __all__ = ["PREPROCESSING_FILE", "Preprocessing", "check_image"]
 

@@ -7,13 +7,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
-from .. import _kernels
-from ..classes import DYNAMIC_CLASSES, NUM_CLASSES
-from ..errors import SegmentationError
-from .base import Segmentation
+from safeland.core import _kernels
+from safeland.core.classes import DYNAMIC_CLASSES, NUM_CLASSES
+from safeland.core.errors import SegmentationError
+from safeland.core.segmenter import Segmentation
 
 if TYPE_CHECKING:
-    from ..pipeline import Frame
+    from safeland.core.pipeline import Frame
 
 __all__ = ["TruthSegmenter", "one_hot_downsample"]
 

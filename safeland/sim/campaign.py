@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from ..config import SafelandConfig, config_from_dict
-from ..errors import InvalidInputError, SafelandError
-from .world import SCENES
+from safeland.core.config import SafelandConfig, config_from_dict
+from safeland.core.errors import InvalidInputError, SafelandError
+from safeland.sim.world import SCENES
 
 __all__ = [
     "TrialSpec",
@@ -102,7 +102,7 @@ def _config_dict(config: SafelandConfig) -> dict[str, Any]:
 
 def run_spec(spec: TrialSpec, config: dict[str, Any] | None = None) -> dict[str, Any]:
     """Run one trial in this process; a JSON-able result (module level: workers pickle it)."""
-    from .trial import run_trial
+    from safeland.sim.trial import run_trial
 
     cfg = config_from_dict(config) if config else SafelandConfig()
     try:
@@ -122,7 +122,7 @@ def run_spec(spec: TrialSpec, config: dict[str, Any] | None = None) -> dict[str,
 
 def _error_result(spec: TrialSpec, err: BaseException) -> dict[str, Any]:
     """A trial that raised: recorded as outcome "error" with the message."""
-    from .trial import TrialResult
+    from safeland.sim.trial import TrialResult
 
     res = TrialResult(
         seed=spec.seed,

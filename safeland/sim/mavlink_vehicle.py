@@ -36,11 +36,10 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from ..decision import Command, CommandKind
-from ..errors import LinkError
-from ..geometry import enu_flu_to_ned_frd, quat_from_rot
-from ..io.mavlink import SIM_PEOPLE_NAME, SIM_SCENE_NAME, SIM_SEED_NAME, open_connection
-from ..io.mavlink_commands import (
+from safeland.core.decision import Command, CommandKind
+from safeland.core.errors import LinkError
+from safeland.core.geometry import enu_flu_to_ned_frd, quat_from_rot
+from safeland.mavlink.commands import (
     ARDU_GUIDED,
     ARDU_LAND,
     ARDU_LOITER,
@@ -57,6 +56,8 @@ from ..io.mavlink_commands import (
     px4_custom_mode,
     px4_mode_name,
 )
+from safeland.mavlink.link import open_connection
+from safeland.sim.mavlink_truth import SIM_PEOPLE_NAME, SIM_SCENE_NAME, SIM_SEED_NAME
 
 __all__ = ["MavlinkVehicle", "PeopleModel", "VehicleModel", "default_rates_hz"]
 
@@ -201,12 +202,12 @@ class MavlinkVehicle:
         self.seed = int(seed)
         self.scene = scene
         if model is None:
-            from .vehicle import KinematicVehicle
+            from safeland.sim.vehicle import KinematicVehicle
 
             model = KinematicVehicle((0.0, 0.0, start_alt_m), yaw_rad=math.pi / 2)
         if people is None:
-            from .people import Crowd
-            from .world import World
+            from safeland.sim.people import Crowd
+            from safeland.sim.world import World
 
             world = World.generate(self.seed, scene)
             people = Crowd(
@@ -567,7 +568,7 @@ class MavlinkVehicle:
         if name == "SIM_PEOPLE":
             return self._people_messages(boot_ms)
         if name == "SIM_SEED":
-            from .world import SCENES
+            from safeland.sim.world import SCENES
 
             scene = SCENES.index(self.scene) if self.scene in SCENES else -1
             return [

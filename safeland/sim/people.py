@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from ..classes import Cls
-from .world import World
+from safeland.core.classes import Cls
+from safeland.sim.world import World
 
 __all__ = ["Crowd", "Person"]
 

@@ -16,9 +16,9 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from ..camera import PinholeCamera
-from ..classes import NUM_CLASSES, Cls
-from .world import World
+from safeland.core.camera import PinholeCamera
+from safeland.core.classes import NUM_CLASSES, Cls
+from safeland.sim.world import World
 
 __all__ = ["PERSON_RADIUS_M", "BGR_BY_CLASS", "render", "render_classes"]
 

@@ -1,9 +1,8 @@
-"""Simulator segmenters: fast truth, and a noisy truth model that exercises the Bayesian filter.
+"""The simulator's noisy truth model, which exercises the Bayesian filter.
 
-`SimTruthSegmenter` is the core `TruthSegmenter` (class fractions over f x f blocks, a dynamic
-class wins its block), compiled, so the campaign is not segmentation-bound. `NoisySegmenter`
-adds what a real network gets wrong: soft scores, blurred class boundaries, blobs confused with a
-similar class, false person blobs and missed people, at the rates of `SimConfig`.
+`NoisySegmenter` adds what a real network gets wrong: soft scores, blurred class boundaries,
+blobs confused with a similar class, false person blobs and missed people,
+at the rates of `SimConfig`.
 """
 
 from __future__ import annotations
@@ -15,16 +14,16 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from ..classes import NUM_CLASSES, Cls
-from ..config import SimConfig
-from ..errors import SegmentationError
-from ..segmentation.base import Segmentation
-from ..segmentation.truth import TruthSegmenter, one_hot_downsample
+from safeland.core.classes import NUM_CLASSES, Cls
+from safeland.core.config import SimConfig
+from safeland.core.errors import SegmentationError
+from safeland.core.segmenter import Segmentation
+from safeland.segmentation.truth import one_hot_downsample
 
 if TYPE_CHECKING:
-    from ..pipeline import Frame
+    from safeland.core.pipeline import Frame
 
-__all__ = ["NoisySegmenter", "SimTruthSegmenter", "block_fractions"]
+__all__ = ["NoisySegmenter", "block_fractions"]
 
 #: which class a network confuses each class with
 CONFUSION_PARTNER: dict[int, int] = {
@@ -85,11 +84,6 @@ def block_fractions(
         return hwc
     # class-major fractions are the core truth segmenter's (compiled) job
     return one_hot_downsample(ids, factor, conservative_dynamic=conservative_dynamic)
-
-
-class SimTruthSegmenter(TruthSegmenter):
-    """Perfect segmentation from `frame.truth_classes` at 1/`downsample`: the core
-    `TruthSegmenter` (compiled block fractions), kept under the simulator's name."""
 
 
 class NoisySegmenter:

@@ -17,27 +17,27 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
 
-from ..behavior import LandingTree
-from ..camera import PinholeCamera
-from ..classes import CLASS_NAMES, class_id
-from ..config import SafelandConfig
-from ..decision import Decision, Event, Phase
-from ..errors import InvalidInputError
-from ..geometry import T_body_cam_nadir
-from ..operator import OperatorCommand
-from ..pipeline import Frame, LandingPipeline
-from ..segmentation.base import Segmenter
-from .people import Crowd
-from .render import render, render_classes
-from .segmenters import NoisySegmenter, SimTruthSegmenter
-from .vehicle import KinematicVehicle, VehicleState
-from .world import SCENES, World
+from safeland.behavior.tree import LandingTree
+from safeland.core.camera import PinholeCamera
+from safeland.core.classes import CLASS_NAMES, class_id
+from safeland.core.config import SafelandConfig
+from safeland.core.decision import Decision, Event, Phase
+from safeland.core.errors import InvalidInputError
+from safeland.core.geometry import T_body_cam_nadir
+from safeland.core.operator import OperatorCommand
+from safeland.core.pipeline import Frame, LandingPipeline
+from safeland.core.segmenter import Segmenter
+from safeland.segmentation import factory
+from safeland.sim.people import Crowd
+from safeland.sim.render import render, render_classes
+from safeland.sim.vehicle import KinematicVehicle, VehicleState
+from safeland.sim.world import SCENES, World
 
 __all__ = [
     "ClosedLoop",
@@ -87,7 +87,7 @@ class SimTick:
 
 
 class TrialSink(Protocol):
-    """Receives every tick of a closed loop (e.g. `safeland.io.recorder.Recorder`)."""
+    """Receives every tick of a closed loop (e.g. `safeland.recording.recorder.Recorder`)."""
 
     def on_tick(self, tick: SimTick) -> None:
         """Called once per frame, after the pipeline decided."""
@@ -364,14 +364,13 @@ class TrialResult:
 
 
 def make_segmenter(kind: str | Segmenter, config: SafelandConfig, *, seed: int) -> Segmenter:
-    """'truth' or 'noisy' (seeded) or a Segmenter instance."""
+    """'truth' or 'noisy' (seeded) through the one segmenter factory, or a Segmenter instance."""
     if not isinstance(kind, str):
         return kind
-    if kind == "truth":
-        return SimTruthSegmenter(downsample=4)
-    if kind == "noisy":
-        return NoisySegmenter(config.sim, seed=seed, downsample=4)
-    raise InvalidInputError(f"sim: unknown segmenter {kind!r}; expected truth or noisy")
+    if kind not in ("truth", "noisy"):
+        raise InvalidInputError(f"sim: unknown segmenter {kind!r}; expected truth or noisy")
+    seg_cfg = replace(config.segmentation, backend=kind)
+    return factory.make_segmenter(seg_cfg, seed=seed, sim=config.sim, downsample=4)
 
 
 class ClosedLoop:

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from ..decision import Command, CommandKind
-from ..geometry import make_T, rot_from_euler
+from safeland.core.decision import Command, CommandKind
+from safeland.core.geometry import make_T, rot_from_euler
 
 __all__ = ["KinematicVehicle", "VehicleState"]
 

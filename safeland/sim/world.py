@@ -19,8 +19,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from ..classes import NUM_CLASSES, Cls
-from ..errors import InvalidInputError
+from safeland.core.classes import NUM_CLASSES, Cls
+from safeland.core.errors import InvalidInputError
 
 __all__ = ["SCENES", "World"]
 

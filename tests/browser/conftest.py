@@ -104,7 +104,7 @@ def canvas_pixels(page: Any) -> np.ndarray:
 
 def class_colour_pixels(rgb: np.ndarray, tol: int = 12) -> int:
     """Pixels within `tol` of any class colour of the palette except near-greys and black."""
-    from safeland.classes import PALETTE_RGB
+    from safeland.core.classes import PALETTE_RGB
 
     px = rgb.reshape(-1, 3).astype(np.int16)
     count = 0

@@ -37,7 +37,7 @@ FLYING = ("SEARCH", "APPROACH", "DESCEND", "PAUSED")
 def demo(tmp_path: Path) -> Iterator[DemoApp]:
     """A demo on a free loopback port, recording to tmp_path; always stopped."""
     try:
-        import safeland.io.recorder  # noqa: F401
+        import safeland.recording.recorder  # noqa: F401
 
         record: Path | None = tmp_path / "demo.mcap"
     except ImportError:

@@ -1,4 +1,4 @@
-"""`python -m webui.measure` in a real browser: the figures it reports are there and coherent
+"""`python -m tools.measure_page` in a real browser: the figures it reports are there and coherent
 (no timing thresholds: how fast this machine draws is what the tool measures)."""
 
 from __future__ import annotations
@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import need
+from tools.measure_page import measure
 from webui.demo import demo_choices
-from webui.measure import measure
 from webui.session import DemoSettings
 
 from .conftest import CHROMIUM

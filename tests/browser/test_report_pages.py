@@ -11,7 +11,7 @@ from typing import Any
 
 import pytest
 
-from safeland.cli import main
+from safeland.cli.main import main
 from tests.conftest import REPO
 
 ARTIFACTS = REPO / "artifacts"
@@ -60,7 +60,7 @@ def test_flight_report_page(
     browser: Any, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     flight = REPO / "replays" / "pause_resume.mcap"  # a sample replay: a pause and a resume
-    assert flight.exists(), "sample replay missing (python replays/make_replays.py)"
+    assert flight.exists(), "sample replay missing (python tools/make_replays.py)"
     html, js = tmp_path / "report.html", tmp_path / "m.json"
     assert main(["report", str(flight), "--out", str(html), "--json", str(js)]) == 0
     capsys.readouterr()

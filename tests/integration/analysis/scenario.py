@@ -15,16 +15,22 @@ from pathlib import Path
 
 import numpy as np
 
-from safeland.camera import PinholeCamera
-from safeland.classes import Cls
-from safeland.config import MapConfig, SafelandConfig
-from safeland.decision import Command, CommandKind, Event, Phase
-from safeland.geometry import T_body_cam_nadir, make_T, rot_from_euler
-from safeland.io.recorder import Recorder
-from safeland.pipeline import BehaviorInput, BehaviorOutput, Frame, LandingPipeline, ZoneChecker
-from safeland.segmentation.base import Segmentation
+from safeland.core.camera import PinholeCamera
+from safeland.core.classes import Cls
+from safeland.core.config import MapConfig, SafelandConfig
+from safeland.core.decision import Command, CommandKind, Event, Phase
+from safeland.core.geometry import T_body_cam_nadir, make_T, rot_from_euler
+from safeland.core.pipeline import (
+    BehaviorInput,
+    BehaviorOutput,
+    Frame,
+    LandingPipeline,
+    ZoneChecker,
+)
+from safeland.core.segmenter import Segmentation
+from safeland.recording.recorder import Recorder
+from safeland.segmentation.truth import TruthSegmenter
 from safeland.sim.render import render
-from safeland.sim.segmenters import SimTruthSegmenter
 from safeland.sim.world import World
 
 HZ = 10.0
@@ -83,7 +89,7 @@ class FalseBlob:
 
     name = "false-blob"
 
-    def __init__(self, inner: SimTruthSegmenter, frames: Sequence[int], size_px: int = 3) -> None:
+    def __init__(self, inner: TruthSegmenter, frames: Sequence[int], size_px: int = 3) -> None:
         self.inner, self.frames, self.size, self.k = inner, set(frames), size_px, -1
 
     def segment(self, frame: Frame) -> Segmentation:
@@ -147,7 +153,7 @@ def record_landing(
 ) -> dict[str, float]:
     """Fly the scripted landing and record it; returns a few truth figures for the tests."""
     cfg = SafelandConfig(map=MapConfig(size_m=40.0))
-    seg = SimTruthSegmenter(downsample=4)
+    seg = TruthSegmenter(downsample=4)
     segmenter = FalseBlob(seg, blob_frames) if blob_frames else seg
     tree = StandInTree()
     pipe = LandingPipeline(cfg, segmenter=segmenter, behavior=tree)

@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from safeland.cli import main
-from safeland.io.reader import open_flight
+from safeland.cli.main import main
+from safeland.recording.reader import open_flight
 from tests.integration.analysis.scenario import Walker, record_landing
 
 WALKER = Walker((9.0, 0.0), (1.5, -1.0), (1.5, -12.0), t_start_s=3.0)
@@ -208,7 +208,7 @@ def test_bad_input_one_line_exit_2(
 def test_recording_without_safeland_outputs_is_refused(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from safeland.io.recorder import Recorder
+    from safeland.recording.recorder import Recorder
 
     p = tmp_path / "inputs_only.mcap"
     with Recorder(p) as rec:

@@ -1,6 +1,6 @@
 """`safeland report` on the sample replays (replays/*.mcap, recorded by the closed-loop simulator
 with the real tree): the intrusion and its latency agree with the recording's own events and truth,
-read here with the mcap library's ROS 2 decoder (independent of `safeland.io`)."""
+read here with the mcap library's ROS 2 decoder (independent of `safeland.recording`)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from safeland.cli import main
+from safeland.cli.main import main
 from tests.conftest import REPO
 
 REPLAYS = REPO / "replays"
@@ -19,7 +19,7 @@ REPLAYS = REPO / "replays"
 def _replay(name: str) -> Path:
     p = REPLAYS / name
     if not p.exists():
-        pytest.fail(f"sample replay missing: {p} (python replays/make_replays.py)")
+        pytest.fail(f"sample replay missing: {p} (python tools/make_replays.py)")
     return p
 
 

@@ -9,12 +9,12 @@ import pytest
 
 from safeland.analysis.load import load_flight_streams
 from safeland.analysis.metrics import flight_metrics
-from safeland.classes import Cls
-from safeland.config import SafelandConfig, config_from_dict
-from safeland.io.recorder import Recorder
-from safeland.pipeline import Frame
-from safeland.segmentation.base import Segmentation
-from safeland.sim.segmenters import SimTruthSegmenter
+from safeland.core.classes import Cls
+from safeland.core.config import SafelandConfig, config_from_dict
+from safeland.core.pipeline import Frame
+from safeland.core.segmenter import Segmentation
+from safeland.recording.recorder import Recorder
+from safeland.segmentation.truth import TruthSegmenter
 from safeland.sim.trial import ClosedLoop, TrialResult
 
 
@@ -29,7 +29,7 @@ class LowBlob:
     name = "false-blob"
 
     def __init__(self, *, below_agl_m: float = 8.0, frames: int = 3, size_px: int = 3) -> None:
-        self.inner = SimTruthSegmenter(downsample=4)
+        self.inner = TruthSegmenter(downsample=4)
         self.below, self.left, self.size = below_agl_m, frames, size_px
         self.painted_ns: list[int] = []
 
@@ -107,7 +107,7 @@ def test_false_blob_costs_one_abort_and_the_report_measures_the_delay(tmp_path: 
 
 def test_operator_pause_is_an_operator_action_not_an_intervention(tmp_path: Path) -> None:
     from safeland.analysis.flight_report import flight_report_html
-    from safeland.operator import Pause, Resume
+    from safeland.core.operator import Pause, Resume
 
     path = tmp_path / "operator.mcap"
     with Recorder(path) as rec:

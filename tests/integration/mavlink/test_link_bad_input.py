@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
-from safeland.decision import Command, CommandKind
-from safeland.errors import LinkError
-from safeland.io.mavlink import MavlinkLink, open_connection
-from safeland.io.mavlink_commands import MAV_CMD, CommandLong
+from safeland.core.decision import Command, CommandKind
+from safeland.core.errors import LinkError
+from safeland.mavlink.commands import MAV_CMD, CommandLong
+from safeland.mavlink.link import MavlinkLink, open_connection
 from safeland.sim.mavlink_vehicle import MavlinkVehicle
 
 from .support import SAFELAND, free_udp_port, wait_for

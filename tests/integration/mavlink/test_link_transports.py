@@ -5,8 +5,8 @@ from __future__ import annotations
 import socket
 import threading
 
-from safeland.decision import Command, CommandKind
-from safeland.io.mavlink import MavlinkLink
+from safeland.core.decision import Command, CommandKind
+from safeland.mavlink.link import MavlinkLink
 from safeland.sim.mavlink_vehicle import MavlinkVehicle
 
 from .support import wait_for

@@ -9,15 +9,16 @@ from typing import Any
 
 import numpy as np
 
-from safeland.behavior import LandingTree
-from safeland.config import SafelandConfig
-from safeland.decision import Phase
-from safeland.io.camera_source import CameraFrame, SimCamera
-from safeland.io.live import LiveLoop, run_headless
-from safeland.io.mavlink import MavlinkLink
-from safeland.io.mavlink_commands import MAV_CMD, CommandLong
-from safeland.pipeline import LandingPipeline
+from safeland.behavior.tree import LandingTree
+from safeland.camera.source import CameraFrame
+from safeland.core.config import SafelandConfig
+from safeland.core.decision import Phase
+from safeland.core.pipeline import LandingPipeline
+from safeland.drive.live import LiveLoop, run_headless
+from safeland.mavlink.commands import MAV_CMD, CommandLong
+from safeland.mavlink.link import MavlinkLink
 from safeland.segmentation.truth import TruthSegmenter
+from safeland.sim.camera import SimCamera, open_sim_camera
 from safeland.sim.mavlink_vehicle import MavlinkVehicle
 
 from .support import free_udp_port, wait_for
@@ -79,7 +80,7 @@ def test_no_agl_no_descent_and_camera_stall_pauses_the_descent() -> None:
             link.send_command_long(_rate(name, -1.0))
         assert wait_for(lambda: link.telemetry().agl_m is None, 3.0)
         cfg = SafelandConfig()
-        cam = StallableCamera(SimCamera("sim:", link, config=cfg.camera))
+        cam = StallableCamera(open_sim_camera("sim:", link, cfg.camera))  # type: ignore[arg-type]
         cam.start()
         pipe = LandingPipeline(cfg, segmenter=TruthSegmenter(), behavior=LandingTree(cfg))
         loop = LiveLoop(link, cam, pipe, exit_when_landed=True, log=lambda s: None)  # type: ignore[arg-type]

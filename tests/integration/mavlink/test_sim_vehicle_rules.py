@@ -9,8 +9,8 @@ from contextlib import contextmanager
 
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
-from safeland.io.mavlink import open_connection
-from safeland.io.mavlink_commands import MAV_CMD
+from safeland.mavlink.commands import MAV_CMD
+from safeland.mavlink.link import open_connection
 from safeland.sim.mavlink_vehicle import MavlinkVehicle
 
 from .support import free_udp_port, wait_for

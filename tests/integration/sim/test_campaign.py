@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from safeland.config import SafelandConfig
+from safeland.core.config import SafelandConfig
 from safeland.sim.campaign import plan_trials, run_campaign
 
 #: smaller worlds and lower starts keep the suite fast; the method is the same
@@ -152,7 +152,7 @@ def test_cli_bad_input_is_one_line(args: tuple[str, ...], tmp_path: Path) -> Non
 
 
 def test_cli_sim_record(tmp_path: Path) -> None:
-    pytest.importorskip("safeland.io.recorder")
+    pytest.importorskip("safeland.recording.recorder")
     out = tmp_path / "trial.mcap"
     r = _cli(
         "sim",

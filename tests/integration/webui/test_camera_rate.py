@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from safeland.config import SafelandConfig
+from safeland.core.config import SafelandConfig
 from webui.demo import camera_every, demo_choices, loop_factory
 from webui.gate import OperatorGate
 from webui.session import DemoSettings, Session
@@ -34,7 +34,7 @@ def _session(tmp_path: Path | None) -> Session:
     cfg = SafelandConfig()
     rec = None
     if tmp_path is not None:
-        pytest.importorskip("safeland.io.recorder")
+        pytest.importorskip("safeland.recording.recorder")
         from webui.recording import recorder_factory
 
         rec = recorder_factory(tmp_path / "cam.mcap")

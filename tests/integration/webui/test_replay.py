@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from safeland.config import SafelandConfig
-from safeland.errors import SafelandError
+from safeland.core.config import SafelandConfig
+from safeland.core.errors import SafelandError
 from tests.conftest import REPO, need
 from webui.replay import ReplaySession, Rerun, Seek, Step, decisions_differ, load_flight
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from safeland.config import SafelandConfig
+from safeland.core.config import SafelandConfig
 from webui.demo import demo_choices, loop_factory
 from webui.gate import OperatorGate
 from webui.operator_cmds import Abort, SelectSpot
@@ -80,7 +80,7 @@ def test_new_landing_restarts_the_loop(session: Session) -> None:
 
 
 def test_record_writes_operator_commands(tmp_path: Path) -> None:
-    pytest.importorskip("safeland.io.recorder")
+    pytest.importorskip("safeland.recording.recorder")
     from webui.recording import recorder_factory
 
     cfg = SafelandConfig()

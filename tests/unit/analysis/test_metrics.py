@@ -15,7 +15,7 @@ from safeland.analysis.streams import (
     GridSample,
     StateSample,
 )
-from safeland.classes import UNKNOWN, Cls
+from safeland.core.classes import UNKNOWN, Cls
 
 S = 1_000_000_000
 T0 = 1_000 * S

@@ -13,7 +13,7 @@ import pytest
 
 from safeland.analysis import svg
 from safeland.analysis.campaign import campaign_metrics, campaign_report_html, load_results
-from safeland.errors import InvalidInputError
+from safeland.core.errors import InvalidInputError
 
 SVG_NS = "{http://www.w3.org/2000/svg}"
 

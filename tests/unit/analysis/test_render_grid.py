@@ -6,7 +6,7 @@ import numpy as np
 
 from safeland.analysis.flight_report import render_grid
 from safeland.analysis.streams import GridSample
-from safeland.classes import PALETTE_RGB, Cls
+from safeland.core.classes import PALETTE_RGB, Cls
 
 
 def test_north_up_east_right_and_overlays() -> None:

@@ -6,9 +6,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from safeland.classes import Cls
-from safeland.config import SafelandConfig
-from safeland.decision import Phase
+from safeland.core.classes import Cls
+from safeland.core.config import SafelandConfig
+from safeland.core.decision import Phase
 from safeland.sim.people import Crowd, Person
 from safeland.sim.trial import ClosedLoop, SimTick
 from safeland.sim.world import World

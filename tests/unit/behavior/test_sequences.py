@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
-from safeland.config import SafelandConfig
-from safeland.decision import CommandKind, Phase
+from safeland.core.config import SafelandConfig
+from safeland.core.decision import CommandKind, Phase
 
 from .scenes import F1, F2, descending_below, events_of, make_loop, run_until
 

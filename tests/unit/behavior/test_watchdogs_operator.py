@@ -8,14 +8,14 @@ import numpy as np
 import py_trees
 import pytest
 
-from safeland.behavior import LandingTree
-from safeland.camera import PinholeCamera
-from safeland.decision import CommandKind, Decision, Phase
-from safeland.geometry import T_body_cam_nadir, make_T
-from safeland.operator import Abort, ClearOverride, Pause, Resume, SelectSpot
-from safeland.pipeline import Frame, LandingPipeline
+from safeland.behavior.tree import LandingTree
+from safeland.core.camera import PinholeCamera
+from safeland.core.decision import CommandKind, Decision, Phase
+from safeland.core.geometry import T_body_cam_nadir, make_T
+from safeland.core.operator import Abort, ClearOverride, Pause, Resume, SelectSpot
+from safeland.core.pipeline import Frame, LandingPipeline
+from safeland.segmentation.truth import TruthSegmenter
 from safeland.sim.render import render_classes
-from safeland.sim.segmenters import SimTruthSegmenter
 
 from .scenes import F1, F2, TWO_FIELDS, field_world
 
@@ -29,7 +29,7 @@ class Harness:
         self.world = field_world(TWO_FIELDS)
         self.camera = PinholeCamera.from_hfov(640, 480, 60.0)
         self.tree = LandingTree()
-        self.pipe = LandingPipeline(segmenter=SimTruthSegmenter(), behavior=self.tree)
+        self.pipe = LandingPipeline(segmenter=TruthSegmenter(), behavior=self.tree)
 
     def frame(self, t_s: float, xyz: tuple[float, float, float], people=None) -> Decision:
         T = make_T(np.eye(3), xyz)

@@ -9,9 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from safeland.camera import PinholeCamera
-from safeland.errors import InvalidInputError
-from safeland.geometry import (
+from safeland.core.camera import PinholeCamera
+from safeland.core.errors import InvalidInputError
+from safeland.core.geometry import (
     T_body_cam_nadir,
     enu_flu_to_ned_frd,
     footprint_on_ground,

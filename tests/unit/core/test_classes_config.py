@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import tomllib
 
-from safeland.classes import (
+from safeland.core.classes import (
     CLASS_NAMES,
     DEFAULT_SAFE_CLASSES,
     DYNAMIC_CLASSES,
@@ -19,8 +19,8 @@ from safeland.classes import (
     class_id,
     colorize,
 )
-from safeland.config import SafelandConfig, config_from_dict, load_config, to_toml
-from safeland.errors import ConfigError
+from safeland.core.config import SafelandConfig, config_from_dict, load_config, to_toml
+from safeland.core.errors import ConfigError
 
 
 def test_twenty_classes_in_paper_order():

@@ -8,19 +8,19 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from safeland.camera import PinholeCamera
-from safeland.classes import DEFAULT_SAFE_CLASSES, NUM_CLASSES, UNKNOWN, Cls
-from safeland.config import FusionConfig, MapConfig
-from safeland.errors import InvalidInputError
-from safeland.geometry import T_body_cam_nadir, ground_to_pixels, make_T
-from safeland.mapping import (
+from safeland.core.camera import PinholeCamera
+from safeland.core.classes import DEFAULT_SAFE_CLASSES, NUM_CLASSES, UNKNOWN, Cls
+from safeland.core.config import FusionConfig, MapConfig
+from safeland.core.errors import InvalidInputError
+from safeland.core.geometry import T_body_cam_nadir, ground_to_pixels, make_T
+from safeland.core.mapping import (
     GroundMap,
     Observation,
     decay_unobserved,
     filtered_classes,
     fuse_observed,
 )
-from safeland.spots import check_zone
+from safeland.core.spots import check_zone
 
 ALPHA = 0.1
 C = NUM_CLASSES

@@ -11,12 +11,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from safeland.camera import PinholeCamera
-from safeland.classes import NUM_CLASSES, Cls
-from safeland.errors import InvalidInputError, SegmentationError
-from safeland.geometry import make_T
-from safeland.mapping import GroundMap
-from safeland.pipeline import Frame, LandingPipeline, map_frame
+from safeland.core.camera import PinholeCamera
+from safeland.core.classes import NUM_CLASSES, Cls
+from safeland.core.errors import InvalidInputError, SegmentationError
+from safeland.core.geometry import make_T
+from safeland.core.mapping import GroundMap
+from safeland.core.pipeline import Frame, LandingPipeline, map_frame
 from safeland.segmentation import Segmentation, TruthSegmenter, one_hot_downsample
 
 CAM = PinholeCamera.from_hfov(640, 480, 60.0)

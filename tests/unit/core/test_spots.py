@@ -7,9 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from safeland.classes import UNKNOWN, Cls
-from safeland.mapping import MapSnapshot, StillCells
-from safeland.spots import (
+from safeland.core.classes import UNKNOWN, Cls
+from safeland.core.mapping import MapSnapshot, StillCells
+from safeland.core.spots import (
     LandingSpot,
     SpotHistory,
     check_zone,
@@ -186,7 +186,7 @@ def test_clearance_is_exact_so_ties_and_choices_are_reproducible():
     # OpenCV's float distance differs in its last bits between processes; clearance is snapped
     # to the exact root of an integer squared distance, so symmetric cells tie exactly and the
     # same map always gives the same spot (campaigns must replay bit for bit)
-    from safeland.spots import _clearance_m
+    from safeland.core.spots import _clearance_m
 
     mask = np.zeros((64, 64), bool)
     mask[10:30, 20:40] = True  # even-sized square: four centre cells tie

@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from safeland.camera import PinholeCamera
-from safeland.classes import NUM_CLASSES
-from safeland.config import SegmentationConfig
-from safeland.errors import SegmentationError
-from safeland.pipeline import Frame
+from safeland.core.camera import PinholeCamera
+from safeland.core.classes import NUM_CLASSES
+from safeland.core.config import SegmentationConfig
+from safeland.core.errors import SegmentationError
+from safeland.core.pipeline import Frame
 from safeland.segmentation import Segmenter, make_segmenter
 from safeland.segmentation.backends import OnnxSegmenter, SegformerSegmenter
 from safeland.segmentation.model import build_segformer, export_onnx, save_model_folder
@@ -206,7 +206,7 @@ def test_preprocessing_normalises_bgr_as_imagenet_rgb() -> None:
 
 
 def test_bench_segmentation_reports_each_backend(tiny_folder: Path) -> None:
-    from safeland.segmentation.bench import bench_segmentation
+    from safeland.bench.segmentation import bench_segmentation
 
     out = bench_segmentation(
         sizes=((128, 96),),

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from safeland.classes import Cls
-from safeland.cli import main
+from safeland.cli.main import main
+from safeland.core.classes import Cls
 from safeland.segmentation.data import iter_folder
 from safeland.segmentation.evaluate import ConfusionMatrix, upsample_argmax
 from safeland.segmentation.labels import IGNORE
@@ -157,7 +157,7 @@ def test_person_instances_count_blobs_found() -> None:
 @pytest.mark.parametrize("rotate", [False, True])
 def test_sampler_rotations_keep_image_and_labels_aligned(rotate: bool) -> None:
     from safeland.segmentation.data import LabelledImage
-    from safeland.segmentation.train import _Sampler
+    from safeland.training.train import _Sampler
 
     lab = np.zeros((64, 64), np.uint8)
     lab[:32, :32] = 1  # one asymmetric corner
@@ -184,7 +184,7 @@ def test_sampler_rotations_keep_image_and_labels_aligned(rotate: bool) -> None:
 
 def test_color_jitter_changes_colours_not_labels() -> None:
     from safeland.segmentation.data import LabelledImage
-    from safeland.segmentation.train import _Sampler
+    from safeland.training.train import _Sampler
 
     rng = np.random.default_rng(2)
     img = rng.integers(0, 255, (48, 48, 3), dtype=np.uint8)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from safeland.classes import NUM_CLASSES, Cls
-from safeland.errors import SegmentationError
+from safeland.core.classes import NUM_CLASSES, Cls
+from safeland.core.errors import SegmentationError
 from safeland.segmentation.labels import (
     AEROSCAPES_NAMES,
     AEROSCAPES_TO_SAFELAND,

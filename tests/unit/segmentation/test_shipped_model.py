@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from safeland.classes import NUM_CLASSES
-from safeland.config import SegmentationConfig
+from safeland.core.classes import NUM_CLASSES
+from safeland.core.config import SegmentationConfig
 from safeland.segmentation import make_segmenter
 from safeland.segmentation.backends import OnnxSegmenter, SegformerSegmenter, shipped_model_dir
 

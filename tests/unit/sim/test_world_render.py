@@ -7,22 +7,22 @@ import math
 import numpy as np
 import pytest
 
-from safeland.camera import PinholeCamera
-from safeland.classes import NUM_CLASSES, Cls
-from safeland.config import SafelandConfig, SimConfig
-from safeland.decision import Command, CommandKind
-from safeland.errors import InvalidInputError
-from safeland.geometry import T_body_cam_nadir, make_T, rot_from_euler
-from safeland.mapping import GroundMap
-from safeland.pipeline import Frame
+from safeland.core.camera import PinholeCamera
+from safeland.core.classes import NUM_CLASSES, Cls
+from safeland.core.config import SafelandConfig, SimConfig
+from safeland.core.decision import Command, CommandKind
+from safeland.core.errors import InvalidInputError
+from safeland.core.geometry import T_body_cam_nadir, make_T, rot_from_euler
+from safeland.core.mapping import GroundMap
+from safeland.core.pipeline import Frame
+from safeland.core.spots import find_candidates
 from safeland.segmentation.truth import TruthSegmenter
 from safeland.sim import render as render_mod
 from safeland.sim.people import Crowd
 from safeland.sim.render import render, render_classes
-from safeland.sim.segmenters import NoisySegmenter, SimTruthSegmenter
+from safeland.sim.segmenters import NoisySegmenter
 from safeland.sim.vehicle import KinematicVehicle
 from safeland.sim.world import SCENES, World
-from safeland.spots import find_candidates
 
 CAM = PinholeCamera.from_hfov(640, 480, 60.0)
 
@@ -41,8 +41,8 @@ def test_worlds_are_seeded_and_offer_a_real_choice(scene: str) -> None:
     gm = GroundMap()
     T = make_T(np.eye(3), (0.0, 0.0, 50.0))
     truth = render_classes(a, CAM, T @ T_body_cam_nadir())
-    seg = SimTruthSegmenter().segment(Frame(0, CAM, T, 50.0, truth_classes=truth))
-    from safeland.mapping import Observation
+    seg = TruthSegmenter().segment(Frame(0, CAM, T, 50.0, truth_classes=truth))
+    from safeland.core.mapping import Observation
 
     gm.update(Observation(seg.probs, seg.camera, T @ T_body_cam_nadir(), 0.0, 50.0), (0, 0), 0)
     cands = find_candidates(gm.snapshot(), safe_classes=(Cls.GRASS, Cls.GRAVEL), r_safe_m=3.0)
@@ -153,15 +153,6 @@ def test_vehicle_hold_stops_and_pose_noise() -> None:
     assert 0.0 < np.linalg.norm(T[:3, 3] - v.pos) < 3.0
 
 
-def test_sim_truth_segmenter_equals_truth_segmenter() -> None:
-    w = World.generate(2, "rural", size_m=150.0)
-    T = make_T(np.eye(3), (0.0, 0.0, 45.0))
-    truth = render_classes(w, CAM, T @ T_body_cam_nadir(), np.array([[1.0, 2.0], [-5.0, 3.0]]))
-    f = Frame(0, CAM, T, 45.0, truth_classes=truth)
-    a, b = SimTruthSegmenter().segment(f), TruthSegmenter().segment(f)
-    assert np.array_equal(a.probs, b.probs) and a.camera == b.camera
-
-
 def test_noisy_segmenter_is_a_seeded_softmax_with_errors() -> None:
     w = World.generate(2, "urban", size_m=150.0)
     T = make_T(np.eye(3), (0.0, 0.0, 30.0))
@@ -175,7 +166,7 @@ def test_noisy_segmenter_is_a_seeded_softmax_with_errors() -> None:
     p = s1.probs
     assert p.shape == (20, 120, 160) and np.allclose(p.sum(axis=0), 1.0, atol=1e-5)
     assert float(p.max()) < 1.0  # soft scores
-    exact = SimTruthSegmenter().segment(f).probs.argmax(axis=0)
+    exact = TruthSegmenter().segment(f).probs.argmax(axis=0)
     agree = (p.argmax(axis=0) == exact).mean()
     assert 0.5 < agree < 1.0
     seg = NoisySegmenter(cfg, seed=9)
@@ -203,7 +194,7 @@ def test_intruders_arrive_before_the_commit() -> None:
 
 def test_config_sim_section_validates() -> None:
     assert SafelandConfig().sim.perception_hz == 10.0
-    from safeland.errors import ConfigError
+    from safeland.core.errors import ConfigError
 
     with pytest.raises(ConfigError, match="sim.perception_hz"):
         SimConfig(perception_hz=0.0)

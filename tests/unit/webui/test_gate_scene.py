@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from safeland.classes import PALETTE_RGB, UNKNOWN, Cls, colorize
-from safeland.errors import ConfigError
-from safeland.mapping import known_bounds
+from safeland.core.classes import PALETTE_RGB, UNKNOWN, Cls, colorize
+from safeland.core.errors import ConfigError
+from safeland.core.mapping import known_bounds
 from webui.app import check_bind_host, is_loopback
 from webui.gate import OperatorGate, generate_pin
 from webui.scene import grid_segments, map_rgba, ring_segments

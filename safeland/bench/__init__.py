@@ -1,0 +1,1 @@
+"""`safeland bench`: mapping, segmentation and recording I/O benchmarks."""

@@ -1,0 +1,1 @@
+"""Live camera sources (OpenCV devices, files, network streams; plug-in URI schemes)."""

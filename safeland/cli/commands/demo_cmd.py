@@ -1,0 +1,95 @@
+"""`safeland demo` and `safeland replay FLIGHT`: the ground-station page (webui, lazily)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+from safeland.core.errors import ConfigError
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add the `demo` and `replay` commands."""
+    p = sub.add_parser("demo", help="closed-loop simulated landing in the browser")
+    _serve_args(p)
+    p.add_argument("--seed", type=int, default=0, help="world and people seed")
+    p.add_argument("--people", type=int, default=3, help="number of walking people")
+    p.add_argument("--scene", default="", help="procedural scene (default: the first one)")
+    p.add_argument("--segmenter", default="truth", help="truth | noisy | model")
+    p.add_argument("--no-browser", action="store_true", help="do not open a browser")
+    p.add_argument(
+        "--operator-pin",
+        metavar="PIN",
+        help="operator PIN (else SAFELAND_OPERATOR_PIN, else one is generated)",
+    )
+    p.add_argument("--record", metavar="OUT.mcap", help="record the flight and operator actions")
+    p.add_argument("--config", metavar="FILE", help="TOML file over the defaults")
+    p.set_defaults(func=run_demo)
+
+    r = sub.add_parser("replay", help="review a recorded flight in the browser")
+    r.add_argument("flight", metavar="FLIGHT", help=".mcap file, rosbag2 folder or ROS 1 .bag")
+    _serve_args(r)
+    r.add_argument("--speed", type=float, default=1.0, help="playback speed (0.25 .. 16)")
+    r.add_argument("--config", metavar="FILE", help="TOML file over the defaults")
+    r.add_argument("--no-browser", action="store_true", help="do not open a browser")
+    r.set_defaults(func=run_replay)
+
+
+def _serve_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--host", default="127.0.0.1", help="bind address (default loopback only)")
+    p.add_argument("--port", type=int, default=8080, help="port (0 = any free port)")
+
+
+def _check_port(port: int) -> None:
+    if not 0 <= port <= 65535:
+        raise ConfigError(f"--port: must be in 0..65535, got {port}")
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    """Serve the closed-loop demo until Ctrl-C."""
+    from safeland.core.config import load_config
+
+    _check_port(args.port)
+    if not 0 <= args.people <= 50:
+        raise ConfigError(f"--people: must be in 0..50, got {args.people}")
+    from webui.app import check_bind_host
+    from webui.demo import build_demo, pin_from, serve_forever
+    from webui.session import DemoSettings
+
+    given = args.operator_pin or os.environ.get("SAFELAND_OPERATOR_PIN", "")
+    check_bind_host(args.host, given)
+    pin, generated = pin_from(args.operator_pin, dict(os.environ))
+    cfg = load_config(args.config)
+    app = build_demo(
+        config=cfg,
+        host=args.host,
+        port=args.port,
+        pin=pin,
+        record=args.record,
+        settings=DemoSettings(
+            seed=args.seed, scene=args.scene, people=args.people, segmenter=args.segmenter
+        ),
+    )
+    note = (
+        f"safeland: operator PIN {pin} (generated; set --operator-pin or SAFELAND_OPERATOR_PIN)"
+        if generated
+        else "safeland: operator PIN set (not printed)"
+    )
+    return serve_forever(app, open_browser=not args.no_browser, announce=note)
+
+
+def run_replay(args: argparse.Namespace) -> int:
+    """Serve the replay page until Ctrl-C."""
+    from safeland.core.config import load_config
+
+    _check_port(args.port)
+    if not 0.25 <= args.speed <= 16:
+        raise ConfigError(f"--speed: must be in 0.25..16, got {args.speed}")
+    from webui.app import check_bind_host
+    from webui.demo import serve_forever
+    from webui.replay import build_replay
+
+    check_bind_host(args.host, "")
+    cfg = load_config(args.config)
+    app = build_replay(args.flight, config=cfg, host=args.host, port=args.port, speed=args.speed)
+    return serve_forever(app, open_browser=not args.no_browser)

@@ -1,0 +1,89 @@
+"""`safeland report FLIGHT|RESULTS.json [--out report.html] [--json metrics.json]`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from safeland.core.errors import RecordingError, SafelandError
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add the `report` command."""
+    p = sub.add_parser(
+        "report",
+        help="flight or campaign report: one self-contained HTML file, plus JSON metrics",
+        description="FLIGHT (.mcap, rosbag2 folder, ROS 1 .bag with SafeLand outputs): response "
+        "latency per intrusion, false positives / negatives, timeline, stage timings, map "
+        "snapshots. RESULTS.json (from `safeland campaign`): success rate, latency "
+        "distribution, time to land, beside the paper's figures.",
+    )
+    p.add_argument("input", metavar="FLIGHT|RESULTS.json")
+    p.add_argument("--out", metavar="report.html", default="report.html", help="HTML output")
+    p.add_argument("--json", metavar="metrics.json", help="also write the figures as JSON")
+    p.add_argument("--config", metavar="FILE", help="TOML file over the defaults (r_safe_m)")
+    p.set_defaults(func=run)
+
+
+def _write(path: Path, text: str) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text, encoding="utf-8")
+    except OSError as err:
+        raise SafelandError(f"{path}: cannot write ({err.strerror or err})") from err
+
+
+def _is_results(path: Path) -> bool:
+    if path.is_dir():
+        return False
+    if path.suffix.lower() == ".json":
+        return True
+    with open(path, "rb") as f:
+        head = f.read(64).lstrip()
+    return head.startswith(b"{")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Write the report (and the JSON)."""
+    from safeland.core.config import load_config
+
+    cfg = load_config(args.config)
+    src = Path(args.input)
+    if not src.exists():
+        raise RecordingError(f"{src}: no such file or folder")
+    out = Path(args.out)
+    if _is_results(src):
+        from safeland.analysis.campaign import campaign_metrics, campaign_report_html, load_results
+
+        c = campaign_metrics(load_results(src))
+        _write(out, campaign_report_html(src.name, c))
+        figures = c.to_json()
+        line = (
+            f"campaign: {c.successes}/{c.trials} landed, {len(c.latencies_s)} latencies, "
+            f"{c.false_positive_interventions} false-positive interventions"
+        )
+    else:
+        from safeland.analysis.flight_report import flight_report_html
+        from safeland.analysis.load import load_flight_streams
+        from safeland.analysis.metrics import flight_metrics
+
+        streams = load_flight_streams(src, config=cfg)
+        for problem in streams.problems:  # also in the report
+            print(f"safeland: warning: {problem}", file=sys.stderr)
+        m = flight_metrics(streams, r_safe_m=cfg.spots.r_safe_m)
+        _write(out, flight_report_html(streams, m))
+        figures = m.to_json()
+        lat = [i.latency_s for i in m.intrusions if i.latency_s is not None]
+        line = (
+            f"flight: {m.outcome}, {m.duration_s:.1f} s, {len(m.intrusions)} intrusion(s)"
+            + (f" (max latency {max(lat):.2f} s)" if lat else "")
+            + f", {len(m.false_positives)} false positive(s), "
+            f"{len(m.false_negatives)} false negative(s)"
+        )
+    if args.json:
+        _write(Path(args.json), json.dumps(figures, indent=2) + "\n")
+    print(f"{line}; report: {out}" + (f", json: {args.json}" if args.json else ""))
+    sys.stdout.flush()
+    return 0

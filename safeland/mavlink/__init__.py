@@ -1,0 +1,1 @@
+"""The MAVLink ground-station link: connection, telemetry fusion, commands (pymavlink)."""
