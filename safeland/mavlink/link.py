@@ -1,9 +1,10 @@
 """The live MAVLink link (pymavlink): a reader thread, a sender thread, telemetry and commands.
 
-`MavlinkLink(uri).connect()` opens any URI pymavlink takes (udpin:, udpout:, tcp:, tcpin:, a
-serial device), waits for an autopilot HEARTBEAT (PX4 or ArduPilot; GCS heartbeats of other
-ground stations on the same link are ignored), requests the telemetry it needs with
-MAV_CMD_SET_MESSAGE_INTERVAL and sends a GCS HEARTBEAT at 1 Hz.
+`MavlinkLink(uri).connect()` opens a URI the station parses first (udpin:, udpout:, udp:, tcp:,
+tcpin:, a serial device; never a file or a program, see `parse_mavlink_uri`), waits for an
+autopilot HEARTBEAT (PX4 or ArduPilot; GCS heartbeats of other ground stations on the same link
+are ignored), requests the telemetry it needs with MAV_CMD_SET_MESSAGE_INTERVAL and sends a GCS
+HEARTBEAT at 1 Hz.
 
 - Telemetry -> `Telemetry` (ENU pose, AGL) via `TelemetryFuser`: `link.telemetry()`.
 - Commands: `link.command(cmd)` with the tree's `Command`; the sender thread streams setpoints at
@@ -22,6 +23,9 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
+import re
+import stat
 import threading
 import time
 from collections import deque
@@ -51,8 +55,10 @@ __all__ = [
     "LinkLimits",
     "LinkState",
     "MavlinkLink",
+    "MavlinkUri",
     "MessageHook",
     "open_connection",
+    "parse_mavlink_uri",
     "stream_rates_for",
 ]
 
@@ -96,20 +102,124 @@ def _v20() -> Any:
     return ardupilotmega
 
 
+#: network schemes the station opens (pymavlink's others, files and programs are refused)
+_NET_SCHEMES = ("udpin", "udpout", "udp", "tcpin", "tcp")
+_HOST_LABEL = re.compile(r"^(?!-)[A-Za-z0-9-]{1,63}(?<!-)$")
+_IPV4 = re.compile(r"^\d{1,3}(\.\d{1,3}){3}$")
+#: serial devices: /dev/tty*, /dev/cu.* (macOS), /dev/serial/by-id/* and COM<n> (Windows)
+_SERIAL = re.compile(
+    r"^(/dev/tty[A-Za-z0-9_]{1,32}|/dev/cu\.[A-Za-z0-9_-]{1,64}"
+    r"|/dev/serial/by-id/[A-Za-z0-9_.+-]{1,200}|COM\d{1,3})$"
+)
+_MAX_BAUD = 20_000_000
+_URI_HELP = "udpin:HOST:PORT, udpout:HOST:PORT, udp:, tcp:, tcpin:, /dev/ttyUSB0[,BAUD] or COM3"
+
+
+@dataclass(frozen=True, slots=True)
+class MavlinkUri:
+    """A MAVLink URI the station accepts, parsed and checked before pymavlink sees it.
+
+    Attributes:
+        scheme: udpin | udpout | udp | tcpin | tcp | serial.
+        host, port: the address of a network scheme ("" and 0 for serial).
+        device, baud: the serial device and its baud rate ("" and 0 for a network scheme).
+    """
+
+    scheme: str
+    host: str = ""
+    port: int = 0
+    device: str = ""
+    baud: int = 0
+
+    def __str__(self) -> str:
+        if self.scheme == "serial":
+            return f"{self.device},{self.baud}"
+        return f"{self.scheme}:{self.host}:{self.port}"
+
+
+def _check_host(uri: str, host: str) -> str:
+    if _IPV4.match(host):
+        if all(0 <= int(part) <= 255 for part in host.split(".")):
+            return host
+        raise LinkError(f"mavlink: bad IPv4 address {host!r} in {uri!r}")
+    labels = host.rstrip(".").split(".")
+    if len(host) > 253 or not all(_HOST_LABEL.match(lb) for lb in labels):
+        raise LinkError(f"mavlink: bad host {host!r} in {uri!r} (a name or an IPv4 address)")
+    return host
+
+
+def parse_mavlink_uri(uri: str, *, default_baud: int = 115200) -> MavlinkUri:
+    """Parse and check a MAVLink URI; anything but a network link or a serial device is refused.
+
+    pymavlink would open a regular file as a log to replay and run a path containing `bin/` or
+    ending in `.elf` as a SITL program, so the URI is checked here, before pymavlink sees it.
+
+    Raises:
+        LinkError: one line saying what is wrong and what is accepted.
+    """
+    if not isinstance(uri, str) or not uri.strip():
+        raise LinkError(f"mavlink: empty URI (one of {_URI_HELP})")
+    if len(uri) > 300 or any(c.isspace() or not c.isprintable() for c in uri):
+        raise LinkError(f"mavlink: bad URI {uri[:60]!r} (spaces or control characters)")
+    scheme, sep, rest = uri.partition(":")
+    if sep and scheme.lower() in _NET_SCHEMES:
+        host, sep2, port_s = rest.rpartition(":")
+        if not sep2 or not host or not port_s.isdigit() or len(port_s) > 5:
+            raise LinkError(f"mavlink: bad URI {uri!r} (expected {scheme}:HOST:PORT)")
+        port = int(port_s)
+        if not 1 <= port <= 65535:
+            raise LinkError(f"mavlink: port {port} out of range 1-65535 in {uri!r}")
+        return MavlinkUri(scheme.lower(), host=_check_host(uri, host), port=port)
+    device, comma, baud_s = uri.partition(",")
+    if _SERIAL.match(device):
+        baud = default_baud
+        if comma:
+            if not baud_s.isdigit() or not 50 <= int(baud_s) <= _MAX_BAUD:
+                raise LinkError(f"mavlink: bad baud rate {baud_s!r} in {uri!r}")
+            baud = int(baud_s)
+        if device.startswith("/dev/"):
+            _check_serial_device(uri, device)
+        return MavlinkUri("serial", device=device, baud=baud)
+    what = "a file" if os.path.lexists(uri) else "not a MAVLink link"
+    raise LinkError(f"mavlink: refusing {uri!r}: {what} (accepted: {_URI_HELP})")
+
+
+def _check_serial_device(uri: str, device: str) -> None:
+    """A serial path must be a character device (or absent: the open then fails in one line)."""
+    try:
+        st = os.stat(device)
+    except FileNotFoundError:
+        return
+    except OSError as err:
+        raise LinkError(f"mavlink: cannot open {uri!r}: {err.strerror or err}") from err
+    if not stat.S_ISCHR(st.st_mode):
+        raise LinkError(f"mavlink: refusing {uri!r}: not a serial device (a file or a folder)")
+
+
 def open_connection(uri: str, *, source_system: int, source_component: int, **kwargs: Any) -> Any:
     """A pymavlink connection for `uri` that parses MAVLink 1 and 2 and sends MAVLink 2.
 
+    The URI is parsed by `parse_mavlink_uri` first and the pymavlink transport class is built
+    directly, so no file is replayed and no program is run whatever the string holds.
+
     Raises:
-        LinkError: pymavlink cannot open the URI (bad syntax, port in use, no such device).
+        LinkError: a URI that is not a network link or a serial device, or pymavlink cannot
+            open it (port in use, no such device).
     """
+    parsed = parse_mavlink_uri(uri)
     from pymavlink import mavutil
 
-    if not uri or not isinstance(uri, str):
-        raise LinkError("mavlink: empty URI (e.g. udpin:127.0.0.1:14550)")
+    ids = {"source_system": source_system, "source_component": source_component}
+    address = f"{parsed.host}:{parsed.port}"
     try:
-        conn = mavutil.mavlink_connection(
-            uri, source_system=source_system, source_component=source_component, **kwargs
-        )
+        if parsed.scheme == "serial":
+            conn = mavutil.mavserial(parsed.device, baud=parsed.baud, **ids, **kwargs)
+        elif parsed.scheme == "tcp":
+            conn = mavutil.mavtcp(address, **ids, **kwargs)
+        elif parsed.scheme == "tcpin":
+            conn = mavutil.mavtcpin(address, **ids, **kwargs)
+        else:  # udpin / udp listen, udpout sends (pymavlink's defaults for these schemes)
+            conn = mavutil.mavudp(address, input=parsed.scheme != "udpout", **ids, **kwargs)
     except (OSError, ValueError, TypeError) as err:
         raise LinkError(f"mavlink: cannot open {uri!r}: {err}") from err
     except Exception as err:  # pymavlink raises bare Exceptions for some devices
