@@ -44,13 +44,13 @@ import numpy as np
 import numpy.typing as npt
 
 from safeland.core.classes import PALETTE_RGB, UNKNOWN
+from safeland.core.decision import Decision, Event
 from safeland.core.errors import RecordingError
 from safeland.core.geometry import enu_flu_to_ned_frd, quat_from_rot, rot_from_euler
 from safeland.core.mapping import known_bounds
 from safeland.recording.types import msgdef_text, writer_typestore
 
 if TYPE_CHECKING:
-    from safeland.core.decision import Decision, Event
     from safeland.core.pipeline import Frame
 
 __all__ = ["TOPICS", "Recorder"]
@@ -581,8 +581,6 @@ class Recorder:
         self, stamp_ns: int, command: str, *, client: str = "", reason: str = "", **data: Any
     ) -> None:
         """An operator command (abort, hold, resume, override...) as an event of kind "operator"."""
-        from safeland.core.decision import Event
-
         self.write_event(
             Event(int(stamp_ns), "operator", reason, {"command": command, "client": client, **data})
         )
@@ -591,8 +589,6 @@ class Recorder:
         self, stamp_ns: int, status: str, *, reason: str = "", **data: Any
     ) -> None:
         """A MAVLink / camera link event (connected, lost, restored) as an event of kind "link"."""
-        from safeland.core.decision import Event
-
         self.write_event(Event(int(stamp_ns), "link", reason, {"status": status, **data}))
 
     # -- TrialSink ----------------------------------------------------------------------------

@@ -58,6 +58,9 @@ from safeland.mavlink.commands import (
 )
 from safeland.mavlink.link import open_connection
 from safeland.sim.mavlink_truth import SIM_PEOPLE_NAME, SIM_SCENE_NAME, SIM_SEED_NAME
+from safeland.sim.people import Crowd
+from safeland.sim.vehicle import KinematicVehicle
+from safeland.sim.world import SCENES, World
 
 __all__ = ["MavlinkVehicle", "PeopleModel", "VehicleModel", "default_rates_hz"]
 
@@ -202,13 +205,8 @@ class MavlinkVehicle:
         self.seed = int(seed)
         self.scene = scene
         if model is None:
-            from safeland.sim.vehicle import KinematicVehicle
-
             model = KinematicVehicle((0.0, 0.0, start_alt_m), yaw_rad=math.pi / 2)
         if people is None:
-            from safeland.sim.people import Crowd
-            from safeland.sim.world import World
-
             world = World.generate(self.seed, scene)
             people = Crowd(
                 n_people, np.random.default_rng(self.seed), world=world, spread_m=people_spread_m
@@ -568,8 +566,6 @@ class MavlinkVehicle:
         if name == "SIM_PEOPLE":
             return self._people_messages(boot_ms)
         if name == "SIM_SEED":
-            from safeland.sim.world import SCENES
-
             scene = SCENES.index(self.scene) if self.scene in SCENES else -1
             return [
                 v.MAVLink_named_value_int_message(boot_ms, SIM_SEED_NAME.encode(), self.seed),

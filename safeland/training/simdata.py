@@ -12,6 +12,8 @@ from safeland.core.camera import PinholeCamera
 from safeland.core.classes import Cls
 from safeland.core.geometry import T_body_cam_nadir, make_T, rot_from_euler
 from safeland.segmentation.data import LabelledImage
+from safeland.sim.render import render
+from safeland.sim.world import World
 
 __all__ = ["person_fraction", "render_training_images", "write_render_folder"]
 
@@ -33,9 +35,6 @@ def render_training_images(
     roll / pitch up to 8 degrees, horizontal field of view 55-80 degrees, 0-12 people in view.
     The rendered truth is the label (unified ids, "safeland" dataset).
     """
-    from safeland.sim.render import render
-    from safeland.sim.world import World
-
     rng = np.random.default_rng(seed)
     worlds = [
         World.generate(seed * 100 + k, scene, size_m=200.0)

@@ -26,6 +26,7 @@ from safeland.segmentation.data import LabelledImage, iter_folder
 from safeland.segmentation.evaluate import evaluate_images
 from safeland.segmentation.labels import IGNORE
 from safeland.segmentation.preprocess import Preprocessing
+from safeland.training.simdata import render_training_images
 
 __all__ = ["TrainConfig", "class_weights", "train"]
 
@@ -186,7 +187,6 @@ def sim_renders(
             if int(z["seed"]) == seed and len(z["labels"]) == n:
                 images, labels = z["images"], z["labels"]  # each z[...] reads the whole array
                 return [LabelledImage(f"sim/{i:05d}", images[i], labels[i]) for i in range(n)]
-    from safeland.training.simdata import render_training_images  # needs safeland.sim
 
     items = render_training_images(n, seed=seed, progress=progress)
     if cache is not None:
