@@ -17,13 +17,12 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
 
-from safeland.behavior.tree import LandingTree
 from safeland.core.camera import PinholeCamera
 from safeland.core.classes import CLASS_NAMES, class_id
 from safeland.core.config import SafelandConfig
@@ -31,9 +30,9 @@ from safeland.core.decision import Decision, Event, Phase
 from safeland.core.errors import InvalidInputError
 from safeland.core.geometry import T_body_cam_nadir
 from safeland.core.operator import OperatorCommand
-from safeland.core.pipeline import Frame, LandingPipeline
+from safeland.core.pipeline import Frame
 from safeland.core.segmenter import Segmenter
-from safeland.segmentation import factory
+from safeland.drive.assembly import build_pipeline, landing_tree
 from safeland.sim.people import Crowd
 from safeland.sim.render import render, render_classes
 from safeland.sim.vehicle import KinematicVehicle, VehicleState
@@ -45,7 +44,6 @@ __all__ = [
     "TrialResult",
     "TrialSink",
     "TruthMonitor",
-    "make_segmenter",
     "run_trial",
 ]
 
@@ -363,16 +361,6 @@ class TrialResult:
         return asdict(self)
 
 
-def make_segmenter(kind: str | Segmenter, config: SafelandConfig, *, seed: int) -> Segmenter:
-    """'truth' or 'noisy' (seeded) through the one segmenter factory, or a Segmenter instance."""
-    if not isinstance(kind, str):
-        return kind
-    if kind not in ("truth", "noisy"):
-        raise InvalidInputError(f"sim: unknown segmenter {kind!r}; expected truth or noisy")
-    seg_cfg = replace(config.segmentation, backend=kind)
-    return factory.make_segmenter(seg_cfg, seed=seed, sim=config.sim, downsample=4)
-
-
 class ClosedLoop:
     """The simulator around a `LandingPipeline` with a `LandingTree`.
 
@@ -381,7 +369,8 @@ class ClosedLoop:
         seed: world, people, noise seed.
         scene: scene family (None: `config.sim.scene`).
         people: number of people (0..10 typical).
-        segmenter: "truth", "noisy" or any Segmenter.
+        segmenter: "truth", "noisy" (seeded by `seed`), another backend name or any Segmenter
+            (built by `safeland.drive.assembly.build_pipeline`).
         altitude_m: start altitude (None: `config.sim.altitude_m`).
         perception_hz: frame rate in simulated time (None: `config.sim.perception_hz`).
         sink: receives every SimTick (e.g. a Recorder).
@@ -461,10 +450,12 @@ class ClosedLoop:
             landing_altitude_m=self.config.behavior.landing_altitude_m,
         )
         self.n_people = len(self.crowd.people)
-        self.tree = LandingTree(self.config)
-        self.segmenter = make_segmenter(segmenter, self.config, seed=self.seed)
-        self.segmenter_name = segmenter if isinstance(segmenter, str) else self.segmenter.name
-        self.pipeline = LandingPipeline(self.config, segmenter=self.segmenter, behavior=self.tree)
+        self.pipeline = build_pipeline(
+            self.config, source="sim", segmenter=segmenter, seed=self.seed, has_truth=True
+        )
+        self.tree = landing_tree(self.pipeline)
+        self.segmenter = self.pipeline.segmenter
+        self.segmenter_name = segmenter if isinstance(segmenter, str) else segmenter.name
         self.sink = sink
         self.render_bgr = render_bgr
         self._img_rng = np.random.default_rng([self.seed & 0xFFFFFFFF, 17])
