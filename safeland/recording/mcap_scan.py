@@ -8,7 +8,11 @@ The `mcap` library's readers stop at the first problem. This scanner walks the r
 - a chunk whose CRC does not match is skipped, the rest is read;
 - damaged record framing (a bad length or opcode) in a file whose summary survived is skipped by
   resuming at the next chunk the summary's chunk index lists;
-- schemas and channels are taken from wherever they appear (chunks, data section, summary).
+- schemas and channels are taken from wherever they appear (chunks, data section, summary);
+- a chunk is decompressed only up to its stated size (one producing more is skipped), and a
+  file with a chunk stating more than the limit (256 MiB, `SAFELAND_MAX_CHUNK_MIB`) is refused
+  before anything is decompressed, so a small file claiming a huge chunk costs neither time
+  nor memory.
 
 Problems are collected in `ScanReport.problems` (one line each); the caller decides to warn.
 """
@@ -16,6 +20,7 @@ Problems are collected in `ScanReport.problems` (one line each); the caller deci
 from __future__ import annotations
 
 import mmap
+import os
 import struct
 import zlib
 from collections.abc import Callable, Iterator
@@ -24,7 +29,15 @@ from pathlib import Path
 
 from safeland.core.errors import RecordingError
 
-__all__ = ["MAGIC", "McapChannel", "McapSchema", "McapScanner", "ScanReport"]
+__all__ = [
+    "DEFAULT_MAX_CHUNK_BYTES",
+    "MAGIC",
+    "McapChannel",
+    "McapSchema",
+    "McapScanner",
+    "ScanReport",
+    "max_chunk_bytes",
+]
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -91,29 +104,106 @@ def _str(buf: memoryview, pos: int) -> tuple[str, int]:
     return bytes(buf[pos : pos + n]).decode("utf-8", "replace"), pos + n
 
 
-def _decompress(compression: str, data: memoryview, size: int) -> tuple[bytes, bool]:
-    """Decompress a chunk's records; returns (bytes, complete). A cut stream gives its prefix."""
-    if compression == "":
-        return bytes(data), len(data) >= size
-    if compression == "zstd":
-        import zstandard
+#: the largest chunk (uncompressed) a scan decompresses unless told otherwise
+DEFAULT_MAX_CHUNK_BYTES = 256 << 20
+#: environment variable overriding it, in MiB (e.g. SAFELAND_MAX_CHUNK_MIB=1024)
+MAX_CHUNK_ENV = "SAFELAND_MAX_CHUNK_MIB"
+#: input fed per step when recovering a cut zstd stream: a zstd block of 4 bytes can stand for
+#: 128 KiB, so 256 bytes of input never give more than 8 MiB past the limit
+_ZSTD_STEP = 256
 
-        d = zstandard.ZstdDecompressor().decompressobj()
-        try:
-            out = d.decompress(bytes(data))
-        except zstandard.ZstdError as err:
-            raise ValueError(f"zstd: {err}") from err
-        return out, len(out) >= size
-    if compression == "lz4":
+
+def max_chunk_bytes() -> int:
+    """The decompression limit per chunk: `SAFELAND_MAX_CHUNK_MIB` or 256 MiB.
+
+    Raises:
+        RecordingError: the environment variable is not a positive number.
+    """
+    text = os.environ.get(MAX_CHUNK_ENV, "").strip()
+    if not text:
+        return DEFAULT_MAX_CHUNK_BYTES
+    try:
+        mib = float(text)
+    except ValueError:
+        mib = -1.0
+    if not (0 < mib < 1 << 20):
+        raise RecordingError(f"{MAX_CHUNK_ENV}: must be a positive number of MiB, got {text!r}")
+    return int(mib * (1 << 20))
+
+
+def _mib(n: int) -> str:
+    return f"{n / (1 << 20):.0f} MiB" if n >= 1 << 20 else f"{n} bytes"
+
+
+def _decompress(
+    compression: str, data: memoryview, size: int, *, limit: int, cut: bool = False
+) -> tuple[bytes, bool]:
+    """Decompress a chunk's records; returns (bytes, complete). A cut stream gives its prefix.
+
+    Never produces more than `size` (the chunk's stated uncompressed size) plus one step, and
+    refuses a chunk whose stated size is over `limit`, before decompressing anything.
+
+    Raises:
+        ValueError: one line (bad stream, over the limit, past its stated size).
+    """
+    if size > limit:
+        raise ValueError(
+            f"states {_mib(size)} uncompressed, over the {_mib(limit)} limit ({MAX_CHUNK_ENV})"
+        )
+    if compression == "":
+        return bytes(data[:size]), len(data) >= size
+    if compression == "zstd":
+        out = _zstd(data, size, cut=cut)
+    elif compression == "lz4":
         import lz4.frame
 
         dec = lz4.frame.LZ4FrameDecompressor()
         try:
-            out = dec.decompress(bytes(data))
+            out = dec.decompress(bytes(data), max_length=size + 1)
         except RuntimeError as err:
             raise ValueError(f"lz4: {err}") from err
-        return out, len(out) >= size
-    raise ValueError(f"unsupported chunk compression {compression!r}")
+    else:
+        raise ValueError(f"unsupported chunk compression {compression!r}")
+    if len(out) > size:
+        raise ValueError(f"{compression}: decompresses past its stated {_mib(size)}")
+    return out, len(out) >= size
+
+
+def _zstd(data: memoryview, size: int, *, cut: bool) -> bytes:
+    """At most `size + 1` bytes of a zstd stream (a cut one: the prefix it holds)."""
+    import io
+
+    import zstandard
+
+    want = size + 1
+    parts: list[bytes] = []
+    got = 0
+    try:
+        if not cut:
+            reader = zstandard.ZstdDecompressor().stream_reader(
+                io.BytesIO(data), read_across_frames=True
+            )
+            while got < want:
+                piece = reader.read(want - got)
+                if not piece:
+                    break
+                parts.append(piece)
+                got += len(piece)
+        else:
+            obj = zstandard.ZstdDecompressor().decompressobj()
+            for i in range(0, len(data), _ZSTD_STEP):
+                piece = obj.decompress(bytes(data[i : i + _ZSTD_STEP]))
+                parts.append(piece)
+                got += len(piece)
+                if got >= want or obj.eof:
+                    break
+    except zstandard.ZstdError as err:
+        if not cut:
+            raise ValueError(f"zstd: {err}") from err
+    return b"".join(parts)
+
+
+_max_chunk = max_chunk_bytes
 
 
 class McapScanner:
@@ -123,8 +213,10 @@ class McapScanner:
         RecordingError: missing or empty file, or not an MCAP file (bad magic).
     """
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, *, max_chunk_bytes: int | None = None) -> None:
         self.path = Path(path)
+        #: a chunk stating more than this uncompressed is skipped without decompressing it
+        self.max_chunk_bytes = _max_chunk() if max_chunk_bytes is None else int(max_chunk_bytes)
         try:
             size = self.path.stat().st_size
         except OSError as err:
@@ -314,8 +406,14 @@ class McapScanner:
         except (_CutError, struct.error):
             return
         data = rec[p : p + n]
+        if size > self.max_chunk_bytes:
+            # a hostile or foreign file: refuse it in one line rather than skip and go on
+            raise RecordingError(
+                f"{self.path}: chunk at byte {at} states {_mib(size)} uncompressed, over the "
+                f"{_mib(self.max_chunk_bytes)} limit (raise it with {MAX_CHUNK_ENV})"
+            )
         try:
-            raw, complete = _decompress(comp, data, size)
+            raw, complete = _decompress(comp, data, size, limit=self.max_chunk_bytes, cut=cut)
         except ValueError as err:
             rep.bad_chunks += 1
             rep.problems.append(f"{self.path.name}: chunk at byte {at} skipped ({err})")

@@ -5,18 +5,24 @@ This scanner walks the records from the start instead (format: `#ROSBAG V2.0\\n`
 `header_len u32 | header (len u32 + "name=value" fields) | data_len u32 | data`; op 0x05 chunks
 hold connection (0x07) and message (0x02) records, uncompressed, bz2 or lz4) and yields every
 message before the damage. Connections carry their message definitions, so messages decode with
-the bag's own types.
+the bag's own types. A chunk is decompressed only up to the size its header states, and a bag
+with a chunk stating more than the limit (256 MiB, `SAFELAND_MAX_CHUNK_MIB`) is refused.
 """
 
 from __future__ import annotations
 
 import bz2
 import struct
-from collections.abc import Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
-__all__ = ["MAGIC", "Ros1Connection", "Ros1Scanner"]
+from safeland.core.errors import RecordingError
+from safeland.recording.mcap_scan import MAX_CHUNK_ENV, _mib
+from safeland.recording.mcap_scan import max_chunk_bytes as _max_chunk
+
+__all__ = ["MAGIC", "Ros1Connection", "Ros1Scanner", "cap_rosbags_chunks"]
 
 MAGIC = b"#ROSBAG V2.0\n"
 _OP_MSG, _OP_BAG, _OP_CHUNK, _OP_CONN = 0x02, 0x03, 0x05, 0x07
@@ -90,8 +96,10 @@ class Ros1Scanner:
     `connections` fills in as met; `truncated` / `problems` say where the scan stopped.
     """
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, *, max_chunk_bytes: int | None = None) -> None:
         self.path = path
+        #: a chunk stating more than this uncompressed refuses the bag (see mcap_scan)
+        self.max_chunk_bytes = _max_chunk() if max_chunk_bytes is None else int(max_chunk_bytes)
         self.connections: dict[int, Ros1Connection] = {}
         self.truncated = False
         self.problems: list[str] = []
@@ -145,23 +153,90 @@ class Ros1Scanner:
         self, header: dict[str, bytes], body: memoryview, at: int
     ) -> Iterator[tuple[int, int, memoryview]]:
         comp = header.get("compression", b"none").decode("ascii", "replace")
+        stated = header.get("size", b"")
+        size = _U32.unpack(stated)[0] if len(stated) == 4 else None
+        if size is not None and size > self.max_chunk_bytes:
+            raise RecordingError(
+                f"{self.path}: chunk at byte {at} states {_mib(size)} uncompressed, over the "
+                f"{_mib(self.max_chunk_bytes)} limit (raise it with {MAX_CHUNK_ENV})"
+            )
+        limit = self.max_chunk_bytes if size is None else size
         try:
             if comp == "none":
                 raw: bytes | memoryview = body
             elif comp == "bz2":
-                raw = bz2.decompress(bytes(body))
+                raw = bz2.BZ2Decompressor().decompress(bytes(body), max_length=limit + 1)
             elif comp == "lz4":
                 import lz4.frame
 
-                raw = lz4.frame.decompress(bytes(body))
+                raw = lz4.frame.LZ4FrameDecompressor().decompress(bytes(body), max_length=limit + 1)
             else:
                 self.problems.append(f"{self.path.name}: chunk at byte {at}: compression {comp!r}")
                 return
-        except (OSError, ValueError, RuntimeError) as err:
+        except (OSError, ValueError, RuntimeError, EOFError) as err:
             self.problems.append(f"{self.path.name}: chunk at byte {at} skipped ({err})")
+            return
+        if len(raw) > limit:
+            self.problems.append(
+                f"{self.path.name}: chunk at byte {at} skipped (decompresses past its stated size)"
+            )
             return
         try:
             for h, b, _ in _records(raw, 0):
                 yield from self._record(h.get("op", b"\x00")[:1], h, b)
         except _DamagedError:
             self.problems.append(f"{self.path.name}: chunk at byte {at} ends inside a record")
+
+
+def _bounded(compression: str, size: int) -> Callable[[bytes], bytes]:
+    """A chunk decompressor that never produces more than `size + 1` bytes."""
+
+    def run(data: bytes) -> bytes:
+        if compression == "bz2":
+            out = bz2.BZ2Decompressor().decompress(data, max_length=size + 1)
+        elif compression == "lz4":
+            import lz4.frame
+
+            out = lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=size + 1)
+        else:
+            out = data
+        if len(out) > size:
+            raise ValueError(f"{compression} chunk decompresses past its stated {size} bytes")
+        return out
+
+    return run
+
+
+def cap_rosbags_chunks(path: Path, readers: Iterable[Any], *, max_chunk_bytes: int) -> None:
+    """Bound the chunk decompression of opened rosbags ROS 1 readers (which has no limit).
+
+    Each chunk's header states its uncompressed size: a bag with a chunk over `max_chunk_bytes`
+    is refused, and every chunk's decompressor is replaced by one that stops at its stated size.
+
+    Raises:
+        RecordingError: a chunk states more than the limit, or its header is unreadable.
+    """
+    with open(path, "rb") as f:
+        for reader in readers:
+            chunks = getattr(reader, "chunks", None)
+            if not isinstance(chunks, dict):
+                continue
+            for pos, chunk in list(chunks.items()):
+                f.seek(pos)
+                head = f.read(4)
+                hlen = _U32.unpack(head)[0] if len(head) == 4 else 0
+                try:
+                    fields = _fields(f.read(min(hlen, 1 << 16)))
+                except _DamagedError:
+                    fields = {}
+                stated = fields.get("size", b"")
+                comp = fields.get("compression", b"none").decode("ascii", "replace")
+                if len(stated) != 4:
+                    raise RecordingError(f"{path}: chunk at byte {pos}: header without a size")
+                size = _U32.unpack(stated)[0]
+                if size > max_chunk_bytes:
+                    raise RecordingError(
+                        f"{path}: chunk at byte {pos} states {_mib(size)} uncompressed, over "
+                        f"the {_mib(max_chunk_bytes)} limit (raise it with {MAX_CHUNK_ENV})"
+                    )
+                chunks[pos] = chunk._replace(decompressor=_bounded(comp, size))

@@ -414,6 +414,14 @@ class Ros1Source(Source):
             self._reader.open()
         except Exception as err:  # AnyReaderError and friends: one line
             raise RecordingError(f"{path}: cannot read ROS 1 bag ({err})") from err
+        from safeland.recording.mcap_scan import max_chunk_bytes
+        from safeland.recording.ros1_scan import cap_rosbags_chunks
+
+        try:  # rosbags decompresses chunks without a limit: bound them by their stated size
+            cap_rosbags_chunks(path, self._reader.readers, max_chunk_bytes=max_chunk_bytes())
+        except RecordingError:
+            self._reader.close()
+            raise
         for c in self._reader.connections:
             self.types.setdefault(c.topic, normalize_msgtype(c.msgtype))
 
