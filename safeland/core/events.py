@@ -1,14 +1,45 @@
-"""Safety events defined once: the intervention kinds (DESIGN step 7).
+"""Safety events defined once: intervention kinds, the intrusion rule, the latency (DESIGN step 7).
 
-The tree raises these kinds; the page, `safeland process`, `safeland report`, the campaign and the
-Rerun export read them from here.
+The tree raises the intervention kinds; the page, `safeland process`, `safeland report`, the
+campaign and the Rerun export read them, and score intrusions with `IntrusionTracker`, from here.
+
+The intrusion rule (docs/method.md, scoring):
+
+- *Intrusion*: a person's centre comes within r_safe of the selected spot while the tree flies to
+  or over it (the caller passes the guarded spot, None when none is guarded). It opens at the
+  entry and closes when the person leaves, the spot changes or guarding stops. Fed at a frame
+  rate (`interpolate=True`), the entry is interpolated between the last sample outside and the
+  first inside, as a physics-rate feed would find it.
+- *Clock*: the response latency runs from the later of the entry and the first frame with the
+  person in the camera's view (a camera cannot react to what it never saw); a person in view on
+  the last frame before the entry is observable from the entry on. A person never in view during
+  the intrusion gives no latency (an intervention then had another cause).
+- *Pre-empted*: the intervention came before the entry. After an abort, the people who were
+  closing in on the zone it left (within r_safe + 1.5 m) and enter it within 10 s are intrusions
+  the abort pre-empted: latency 0, `pre_empted=True`, listed like any other.
+- *Covered*: an entry while the descent is already paused (the pause is in force; not missed).
+- *Late*: an entry after the commit at the landing altitude: the tree makes no more decisions
+  then, by design; reported apart, never a missed intrusion.
+- *Unsafe landing*: a touchdown with a person within r_safe whose intrusion began before the
+  commit (`landing_people`).
+- *Latency* = detection delay (clock start to the first frame whose segmentation shows the
+  obstacle in the zone; unknown: the response frame) + processing delay (that frame to the
+  intervention, plus the intervention tick's compute time where the clock does not already hold
+  it: simulated time stands still while the pipeline runs, so simulated flights add none).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass
-from typing import Any
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import numpy.typing as npt
+
+if TYPE_CHECKING:
+    from safeland.core.camera import PinholeCamera
 
 __all__ = [
     "ABORT",
@@ -17,9 +48,18 @@ __all__ = [
     "INTERVENTION_KINDS",
     "PAUSE",
     "REROUTE",
+    "Intrusion",
+    "IntrusionTracker",
     "InterventionKind",
+    "Latency",
+    "entry_time_s",
+    "intrusion_json",
+    "in_zone",
     "is_intervention",
     "is_operator",
+    "landing_people",
+    "people_in_view",
+    "response_latency",
 ]
 
 PAUSE = "pause"
@@ -81,3 +121,452 @@ def is_intervention(kind: str, data: Mapping[str, Any]) -> bool:
     """A counted safety intervention raised by the pipeline (an operator's pause or abort is an
     operator action, not a response of the pipeline)."""
     return kind in COUNTED_KINDS and not is_operator(data)
+
+
+# -- the intrusion rule and the latency arithmetic ---------------------------------------------
+#: after an abort, people this far beyond r_safe of the zone it left count as closing in
+CLOSING_MARGIN_M = 1.5
+#: how long after an abort the people closing in are watched for entering the zone it left
+WATCH_S = 10.0
+#: the phase recorded for an intrusion into a zone the drone had left (pre-empted)
+LEFT = "left"
+
+XY = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class Latency:
+    """Response latency of one intrusion, seconds (latency = detection + processing)."""
+
+    latency_s: float
+    detection_delay_s: float
+    processing_delay_s: float
+    pre_empted: bool = False
+
+
+def response_latency(
+    *,
+    t_enter_s: float,
+    t_intervention_s: float | None,
+    t_observed_s: float | None,
+    t_detect_s: float | None = None,
+    compute_s: float = 0.0,
+    pre_empted: bool = False,
+) -> Latency | None:
+    """The latency arithmetic (see the module docstring).
+
+    Args:
+        t_enter_s: the person's centre crossed r_safe.
+        t_intervention_s: stamp of the first intervention that answered it (None: none did).
+        t_observed_s: first frame with the person in view during the intrusion (None: never).
+        t_detect_s: first frame whose segmentation showed the obstacle in the zone (None: not
+            known; the detection delay then runs to the intervention).
+        compute_s: the intervention tick's compute time, where the stamps do not hold it.
+        pre_empted: the intervention came before the entry (also when t_intervention < entry).
+
+    Returns:
+        None without an intervention, or for a person never in view; 0 when pre-empted.
+    """
+    if t_intervention_s is None:
+        return None
+    pre_empted = pre_empted or t_intervention_s < t_enter_s
+    if pre_empted or t_intervention_s <= t_enter_s:  # before (or with) the entry: nothing to time
+        return Latency(0.0, 0.0, 0.0, pre_empted=pre_empted)
+    if t_observed_s is None:
+        return None
+    start = max(t_enter_s, t_observed_s)
+    if t_intervention_s <= start:  # intervened before the camera saw them: nothing to time
+        return Latency(compute_s, 0.0, compute_s)
+    det = t_intervention_s if t_detect_s is None else min(max(t_detect_s, start), t_intervention_s)
+    return Latency(
+        (t_intervention_s - start) + compute_s,
+        det - start,
+        (t_intervention_s - det) + compute_s,
+    )
+
+
+def in_zone(
+    people_xy_m: XY | None, spot_xy_m: tuple[float, float], r_m: float
+) -> npt.NDArray[np.bool_]:
+    """(K,) True where a person's centre is within `r_m` of the spot (the intrusion rule)."""
+    if people_xy_m is None or people_xy_m.size == 0:
+        return np.zeros(0, dtype=bool)
+    xy = np.asarray(people_xy_m, dtype=np.float64).reshape(-1, 2)
+    d = np.hypot(xy[:, 0] - spot_xy_m[0], xy[:, 1] - spot_xy_m[1])
+    return d <= r_m
+
+
+def entry_time_s(t0_s: float, d0_m: float, t1_s: float, d1_m: float, r_m: float) -> float:
+    """When a centre at distance d0 (time t0, outside) and d1 (t1, inside) crossed r: linear."""
+    if not (math.isfinite(d0_m) and d0_m > r_m >= d1_m) or t1_s <= t0_s:
+        return t1_s
+    return t0_s + (d0_m - r_m) / (d0_m - d1_m) * (t1_s - t0_s)
+
+
+@dataclass(frozen=True, slots=True)
+class Intrusion:
+    """One person's centre inside the selected landing zone, and the intervention that answered.
+
+    Attributes:
+        person: index of the person in the truth list.
+        spot_xy_m: the zone's centre, world ENU.
+        t_enter_s: entry time (flight seconds); t_exit_s: when it ended (None: still open).
+        phase: the tree's phase at the entry ("left": a zone the drone had left, pre-empted).
+        agl_m: height above ground at the entry.
+        late: entered after the commit (no decisions by design).
+        covered: entered while the descent was already paused.
+        intervention: kind of the first intervention that answered it (None: none).
+        t_intervention_s: its stamp, flight seconds.
+        t_observed_s: first frame with the person in the camera's view during the intrusion.
+        frames_in_view: frames with the person in view during the intrusion.
+        pre_empted: the intervention came before the entry (latency 0).
+        compute_s: the intervention tick's compute time added to the processing delay.
+    """
+
+    person: int
+    spot_xy_m: tuple[float, float]
+    t_enter_s: float
+    phase: str
+    agl_m: float
+    late: bool
+    covered: bool
+    t_exit_s: float | None = None
+    intervention: str | None = None
+    t_intervention_s: float | None = None
+    t_observed_s: float | None = None
+    frames_in_view: int = 0
+    pre_empted: bool = False
+    compute_s: float = 0.0
+
+    @property
+    def latency(self) -> Latency | None:
+        """The response latency (`response_latency`)."""
+        return response_latency(
+            t_enter_s=self.t_enter_s,
+            t_intervention_s=self.t_intervention_s,
+            t_observed_s=self.t_observed_s,
+            compute_s=self.compute_s,
+            pre_empted=self.pre_empted,
+        )
+
+    @property
+    def latency_s(self) -> float | None:
+        """Seconds, or None (no intervention, or never in view)."""
+        lat = self.latency
+        return None if lat is None else lat.latency_s
+
+    @property
+    def missed(self) -> bool:
+        """No intervention answered it (late and covered ones are not missed)."""
+        return self.intervention is None and not self.late and not self.covered
+
+    @property
+    def false_negative(self) -> bool:
+        """Missed, with the person in the camera's view at least once."""
+        return self.missed and self.frames_in_view > 0
+
+
+@dataclass(slots=True)
+class _Open:
+    """An intrusion being tracked (frozen into an `Intrusion` when read)."""
+
+    person: int
+    spot_xy_m: tuple[float, float]
+    t_enter_s: float
+    phase: str
+    agl_m: float
+    late: bool
+    covered: bool
+    t_exit_s: float | None = None
+    intervention: str | None = None
+    t_intervention_s: float | None = None
+    t_observed_s: float | None = None
+    frames_in_view: int = 0
+    pre_empted: bool = False
+    compute_s: float = 0.0
+
+    def freeze(self) -> Intrusion:
+        return Intrusion(
+            self.person,
+            self.spot_xy_m,
+            self.t_enter_s,
+            self.phase,
+            self.agl_m,
+            self.late,
+            self.covered,
+            self.t_exit_s,
+            self.intervention,
+            self.t_intervention_s,
+            self.t_observed_s,
+            self.frames_in_view,
+            self.pre_empted,
+            self.compute_s,
+        )
+
+
+@dataclass(slots=True)
+class _Left:
+    """A zone an abort left, watched for the people who were closing in."""
+
+    spot_xy_m: tuple[float, float]
+    kind: str
+    t_s: float
+    closing: set[int]
+    done: set[int] = field(default_factory=set)
+
+
+class IntrusionTracker:
+    """Scores intrusions from truth people, the guarded spot and the interventions, in time order.
+
+    Feed it in stamp order: `update` with every truth sample (people, guarded spot), `on_frame`
+    with every camera frame (who was in view) before that frame's events, `on_intervention` with
+    every counted intervention (`is_intervention`), `finish` at the end. The simulator feeds it at
+    the physics rate; recordings, the page and `process` at the frame rate (`interpolate=True`).
+
+    Args:
+        r_safe_m: the landing zone's radius.
+        interpolate: interpolate entries between samples (sparse feeds); interventions between
+            the interpolated entry and the sample that found it then answer the intrusion.
+    """
+
+    def __init__(self, *, r_safe_m: float, interpolate: bool = False) -> None:
+        self.r_safe_m = float(r_safe_m)
+        self.interpolate = interpolate
+        self._all: list[_Open] = []
+        self._open: dict[int, _Open] = {}
+        self._left: list[_Left] = []
+        self._spot: tuple[float, float] | None = None
+        self._in_view = np.zeros(0, dtype=bool)
+        self._prev_t: float | None = None
+        self._prev_xy: XY | None = None
+        #: the previous sample's (phase, paused, committed, agl_m)
+        self._prev_state: tuple[str, bool, bool, float] = ("", False, False, math.nan)
+        #: counted interventions since the last sample: (t_s, kind, compute_s)
+        self._recent: list[tuple[float, str, float]] = []
+
+    # -- what callers read ----------------------------------------------------------------------
+    @property
+    def spot(self) -> tuple[float, float] | None:
+        """The guarded spot of the last sample."""
+        return self._spot
+
+    @property
+    def open_count(self) -> int:
+        """Intrusions open now."""
+        return len(self._open)
+
+    @property
+    def intrusions(self) -> tuple[Intrusion, ...]:
+        """Every intrusion so far, in the order they began."""
+        return tuple(it.freeze() for it in self._all)
+
+    def inside(
+        self, people_xy_m: XY, spot_xy_m: tuple[float, float], margin_m: float = 0.0
+    ) -> npt.NDArray[np.bool_]:
+        """(K,) people whose centre is within r_safe + margin of a point."""
+        return in_zone(people_xy_m, spot_xy_m, self.r_safe_m + margin_m)
+
+    # -- feeding ---------------------------------------------------------------------------------
+    def update(
+        self,
+        t_s: float,
+        people_xy_m: XY,
+        spot_xy_m: tuple[float, float] | None,
+        *,
+        phase: str,
+        paused: bool,
+        committed: bool,
+        agl_m: float,
+    ) -> None:
+        """One truth sample: people (K, 2) and the spot the tree guards now (None: none)."""
+        xy = np.asarray(people_xy_m, dtype=np.float64).reshape(-1, 2)
+        prev_spot = self._spot
+        self._watch_left(t_s, xy, agl_m)
+        if spot_xy_m != self._spot:
+            self._close_all(t_s)
+            self._spot = spot_xy_m
+        if spot_xy_m is not None:
+            inside = self.inside(xy, spot_xy_m)
+            for i, ins in enumerate(inside):
+                if ins and i not in self._open:
+                    t_enter = t_s
+                    if prev_spot == spot_xy_m:
+                        t_enter = self._entry(i, t_s, xy, spot_xy_m)
+                    seen = bool(i < self._in_view.size and self._in_view[i])
+                    it = _Open(
+                        person=i,
+                        spot_xy_m=spot_xy_m,
+                        t_enter_s=t_enter,
+                        phase=phase,
+                        agl_m=agl_m,
+                        late=committed,
+                        covered=paused,
+                        t_observed_s=t_enter if seen else None,
+                    )
+                    if not it.late:
+                        for t_iv, kind, compute_s in self._recent:
+                            if t_iv >= t_enter:  # it came after the entry: the entry was first
+                                it.intervention, it.t_intervention_s = kind, t_iv
+                                it.compute_s, it.covered = compute_s, False
+                                break
+                    self._open[i] = it
+                    self._all.append(it)
+                elif not ins and i in self._open:
+                    self._open.pop(i).t_exit_s = t_s
+        self._prev_t, self._prev_xy = t_s, xy
+        self._prev_state = (phase, paused, committed, agl_m)
+        self._recent.clear()
+
+    def on_frame(self, t_s: float, people_in_view: npt.ArrayLike | None) -> None:
+        """A camera frame: which people were in view ((K,) bool; None: not known, all)."""
+        if people_in_view is None:
+            n = 0 if self._prev_xy is None else len(self._prev_xy)
+            view = np.ones(n, dtype=bool)
+        else:
+            view = np.asarray(people_in_view, dtype=bool).reshape(-1)
+        self._in_view = view
+        for i, it in self._open.items():
+            if i < view.size and view[i]:
+                it.frames_in_view += 1
+                if it.t_observed_s is None:
+                    it.t_observed_s = t_s
+
+    def on_intervention(
+        self,
+        t_s: float,
+        kind: str,
+        spot_xy_m: tuple[float, float] | None,
+        people_xy_m: XY,
+        *,
+        compute_s: float = 0.0,
+    ) -> None:
+        """A counted intervention: answers every open intrusion (not late) that has none yet; an
+        abort also starts watching the people closing in on the zone it leaves."""
+        for it in self._open.values():
+            if it.intervention is None and not it.late:
+                it.intervention, it.t_intervention_s, it.compute_s = kind, t_s, compute_s
+        if self.interpolate:
+            self._recent.append((t_s, kind, compute_s))
+        if kind == ABORT and spot_xy_m is not None:
+            xy = np.asarray(people_xy_m, dtype=np.float64).reshape(-1, 2)
+            near = self.inside(xy, spot_xy_m, CLOSING_MARGIN_M)
+            closing = set(np.nonzero(near)[0].tolist())
+            already = {it.person for it in self._open.values()}
+            if closing - already:
+                self._left.append(_Left(spot_xy_m, kind, t_s, closing - already))
+
+    def finish(self, t_s: float) -> None:
+        """Close every open intrusion at the end of the flight."""
+        self._close_all(t_s)
+
+    # -- internals -------------------------------------------------------------------------------
+    def _entry(self, i: int, t_s: float, xy: XY, spot: tuple[float, float]) -> float:
+        """Entry time of person i found inside at t_s (interpolated when the feed is sparse)."""
+        prev = self._prev_xy
+        if not self.interpolate or self._prev_t is None or prev is None or i >= len(prev):
+            return t_s
+        d0 = float(math.hypot(prev[i, 0] - spot[0], prev[i, 1] - spot[1]))
+        d1 = float(math.hypot(xy[i, 0] - spot[0], xy[i, 1] - spot[1]))
+        return entry_time_s(self._prev_t, d0, t_s, d1, self.r_safe_m)
+
+    def _close_all(self, t_s: float) -> None:
+        for it in self._open.values():
+            it.t_exit_s = t_s
+        self._open.clear()
+
+    def _watch_left(self, t_s: float, xy: XY, agl_m: float) -> None:
+        """People who were closing in on a zone when the drone left it, entering it later."""
+        keep = []
+        for lz in self._left:
+            if t_s - lz.t_s > WATCH_S:
+                continue
+            keep.append(lz)
+            inside = self.inside(xy, lz.spot_xy_m)
+            for i in lz.closing - lz.done:
+                if i < inside.size and inside[i]:
+                    lz.done.add(i)
+                    t_enter = self._entry(i, t_s, xy, lz.spot_xy_m)
+                    if t_enter <= lz.t_s and lz.spot_xy_m == self._spot:
+                        # a sparse feed: they had entered before the abort, which answered them
+                        self._all.append(self._answered_before(i, t_enter, lz))
+                        continue
+                    self._all.append(
+                        _Open(
+                            person=i,
+                            spot_xy_m=lz.spot_xy_m,
+                            t_enter_s=t_enter,
+                            phase=LEFT,
+                            agl_m=agl_m,
+                            late=False,
+                            covered=False,
+                            t_exit_s=t_enter,
+                            intervention=lz.kind,
+                            t_intervention_s=lz.t_s,
+                            pre_empted=True,
+                        )
+                    )
+        self._left = keep
+
+    def _answered_before(self, i: int, t_enter: float, lz: _Left) -> _Open:
+        """An entry found after the abort it preceded (between two samples): answered by it."""
+        phase, paused, committed, agl_m = self._prev_state
+        seen = bool(i < self._in_view.size and self._in_view[i])
+        return _Open(
+            person=i,
+            spot_xy_m=lz.spot_xy_m,
+            t_enter_s=t_enter,
+            phase=phase,
+            agl_m=agl_m,
+            late=committed,
+            covered=False,
+            t_exit_s=lz.t_s,
+            intervention=None if committed else lz.kind,
+            t_intervention_s=None if committed else lz.t_s,
+            t_observed_s=t_enter if seen else None,
+        )
+
+
+def landing_people(
+    people_xy_m: XY,
+    touchdown_xy_m: tuple[float, float],
+    intrusions: Sequence[Intrusion],
+    *,
+    r_safe_m: float,
+) -> tuple[list[int], list[int]]:
+    """(people whose intrusion began before the commit: an unsafe landing, late people) of those
+    within r_safe of the touchdown point."""
+    inside = [int(i) for i in np.nonzero(in_zone(people_xy_m, touchdown_xy_m, r_safe_m))[0]]
+    late = {it.person for it in intrusions if it.late}
+    return [i for i in inside if i not in late], [i for i in inside if i in late]
+
+
+def intrusion_json(it: Intrusion) -> dict[str, Any]:
+    """The shared JSON keys of an intrusion record (times in flight seconds)."""
+    lat = it.latency
+    return {
+        "t_enter_s": round(it.t_enter_s, 4),
+        "latency_s": None if lat is None else round(lat.latency_s, 4),
+        "intervention": it.intervention,
+        "pre_empted": it.pre_empted or (lat is not None and lat.pre_empted),
+    }
+
+
+def people_in_view(
+    camera: PinholeCamera, T_world_cam: npt.ArrayLike, people_xy_m: XY | None
+) -> npt.NDArray[np.bool_]:
+    """(K,) True where a person's ground point projects inside the image (the clock's "in view")."""
+    if people_xy_m is None or np.size(people_xy_m) == 0:
+        return np.zeros(0, dtype=bool)
+    xy = np.asarray(people_xy_m, dtype=np.float64).reshape(-1, 2)
+    T_cam_world = np.linalg.inv(np.asarray(T_world_cam, dtype=np.float64))
+    pts = np.c_[xy, np.zeros(len(xy))]
+    pc = pts @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
+    uv, front = camera.project(pc)
+    return np.asarray(
+        front
+        & (uv[:, 0] >= 0)
+        & (uv[:, 0] <= camera.width_px - 1)
+        & (uv[:, 1] >= 0)
+        & (uv[:, 1] <= camera.height_px - 1),
+        dtype=bool,
+    )

@@ -28,6 +28,7 @@ from safeland.core.classes import CLASS_NAMES, class_id
 from safeland.core.config import SafelandConfig
 from safeland.core.decision import Decision, Event, Phase
 from safeland.core.errors import InvalidInputError
+from safeland.core.events import Intrusion, IntrusionTracker, is_intervention, landing_people
 from safeland.core.geometry import T_body_cam_nadir
 from safeland.core.operator import OperatorCommand
 from safeland.core.pipeline import Frame
@@ -50,8 +51,6 @@ __all__ = [
 _NS = 1_000_000_000
 #: phases in which the tree flies to (or over) its selected spot
 _ZONE_PHASES = (Phase.APPROACH, Phase.DESCEND, Phase.PAUSED, Phase.LANDING, Phase.LANDED)
-#: pipeline event kinds that count as safety interventions (a reroute always follows an abort)
-_INTERVENTIONS = ("pause", "abort")
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,51 +91,35 @@ class TrialSink(Protocol):
         ...
 
 
-@dataclass(slots=True)
-class _Intrusion:
-    person: int
-    spot_xy: tuple[float, float]
-    t_enter_s: float
-    phase: str
-    agl_m: float
-    late: bool
-    covered: bool  # entered while an intervention (pause) was already in force
-    t_exit_s: float | None = None
-    intervention: str | None = None
-    t_intervention_s: float | None = None
-    frames_in_view: int = 0
-    #: the intervention came before this person's centre crossed r_safe (latency counts as 0)
-    preempted: bool = False
-    #: first frame in which the person was in the camera's view during the intrusion
-    t_observed_s: float | None = None
+def _r4(v: float | None) -> float | None:
+    return None if v is None else round(v, 4)
 
-    @property
-    def latency_s(self) -> float | None:
-        """Intervention time minus the observable entry: the later of the truth entry and the
-        first frame that had the person in view (a camera cannot react to what it never saw).
-        None without an intervention, and for a person never in any frame during the intrusion
-        (an intervention then had another cause: there is no response to time); an intervention
-        before the entry (pre-empted) counts 0."""
-        if self.t_intervention_s is None:
-            return None
-        if self.preempted or self.t_intervention_s <= self.t_enter_s:
-            return 0.0
-        if self.t_observed_s is None:
-            return None
-        return max(self.t_intervention_s - max(self.t_enter_s, self.t_observed_s), 0.0)
 
-    def to_json(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["latency_s"] = None if self.latency_s is None else round(self.latency_s, 4)
-        for k in ("t_enter_s", "t_exit_s", "t_intervention_s", "agl_m"):
-            if d[k] is not None:
-                d[k] = round(d[k], 4)
-        d["spot_xy"] = [round(v, 3) for v in self.spot_xy]
-        return d
+def _intrusion_json(it: Intrusion) -> dict[str, Any]:
+    """A trial's intrusion record (RESULTS.json; `preempted` kept for its readers)."""
+    lat = it.latency_s
+    return {
+        "person": it.person,
+        "spot_xy": [round(v, 3) for v in it.spot_xy_m],
+        "t_enter_s": round(it.t_enter_s, 4),
+        "phase": it.phase,
+        "agl_m": round(it.agl_m, 4),
+        "late": it.late,
+        "covered": it.covered,
+        "t_exit_s": _r4(it.t_exit_s),
+        "intervention": it.intervention,
+        "t_intervention_s": _r4(it.t_intervention_s),
+        "frames_in_view": it.frames_in_view,
+        "preempted": it.pre_empted,
+        "t_observed_s": it.t_observed_s,
+        "latency_s": _r4(lat),
+        "pre_empted": it.pre_empted,
+    }
 
 
 class TruthMonitor:
-    """Intrusions, interventions and their causes from ground truth (DESIGN step 7)."""
+    """Intrusions (`safeland.core.events.IntrusionTracker` at the physics rate), interventions
+    and their causes from ground truth (DESIGN step 7)."""
 
     def __init__(
         self,
@@ -150,30 +133,20 @@ class TruthMonitor:
         self.r_safe_m = r_safe_m
         self.guard_m = guard_m
         self.safe_classes = safe_classes
-        self.intrusions: list[_Intrusion] = []
-        self._open: dict[int, _Intrusion] = {}
+        self.tracker = IntrusionTracker(r_safe_m=r_safe_m)
         self.interventions: list[dict[str, Any]] = []
         #: person-caused interventions before anyone's centre entered the zone
         self.preempted = 0
-        self._spot: tuple[float, float] | None = None
-        #: zones left by an intervention, watched for the people who were closing in:
-        #: (spot, intervention kind, time, people within r_safe + 1.5 m then, people seen in)
-        self._left: list[tuple[tuple[float, float], str, float, set[int], set[int]]] = []
-        self.watch_s = 10.0
-        self._in_view = np.zeros(0, dtype=bool)
 
     def _inside(
         self, people_xy: np.ndarray, spot: tuple[float, float], margin: float = 0.0
     ) -> np.ndarray:
-        if people_xy.size == 0:
-            return np.zeros(0, dtype=bool)
-        d = np.hypot(people_xy[:, 0] - spot[0], people_xy[:, 1] - spot[1])
-        return d <= self.r_safe_m + margin
+        return self.tracker.inside(people_xy, spot, margin)
 
-    def _close_all(self, t_s: float) -> None:
-        for it in self._open.values():
-            it.t_exit_s = t_s
-        self._open.clear()
+    @property
+    def intrusions(self) -> tuple[Intrusion, ...]:
+        """Every intrusion so far."""
+        return self.tracker.intrusions
 
     def update(
         self, t_s: float, people_xy: np.ndarray, decision: Decision, agl_m: float, committed: bool
@@ -182,98 +155,49 @@ class TruthMonitor:
         spot = None
         if decision.selected is not None and decision.phase in _ZONE_PHASES:
             spot = (decision.selected.x_m, decision.selected.y_m)
-        self._watch_left(t_s, people_xy, agl_m)
-        if spot != self._spot:
-            self._close_all(t_s)
-            self._spot = spot
-        if spot is None:
-            return
-        inside = self._inside(people_xy, spot)
-        for i, ins in enumerate(inside):
-            if ins and i not in self._open:
-                seen = bool(i < self._in_view.size and self._in_view[i])
-                it = _Intrusion(
-                    person=i,
-                    spot_xy=spot,
-                    t_enter_s=t_s,
-                    phase=decision.phase.value,
-                    agl_m=agl_m,
-                    late=committed,
-                    covered=decision.phase is Phase.PAUSED,
-                    t_observed_s=t_s if seen else None,
-                )
-                self._open[i] = it
-                self.intrusions.append(it)
-            elif not ins and i in self._open:
-                self._open.pop(i).t_exit_s = t_s
-
-    def _watch_left(self, t_s: float, people_xy: np.ndarray, agl_m: float) -> None:
-        """People who were closing in on a zone when the drone left it, entering it later."""
-        keep = []
-        for spot, kind, t_iv, closing, done in self._left:
-            if t_s - t_iv > self.watch_s:
-                continue
-            keep.append((spot, kind, t_iv, closing, done))
-            inside = self._inside(people_xy, spot)
-            for i in closing - done:
-                if i < inside.size and inside[i]:
-                    done.add(i)
-                    self.intrusions.append(
-                        _Intrusion(
-                            person=i,
-                            spot_xy=spot,
-                            t_enter_s=t_s,
-                            phase="left",
-                            agl_m=agl_m,
-                            late=False,
-                            covered=False,
-                            t_exit_s=t_s,
-                            intervention=kind,
-                            t_intervention_s=t_iv,
-                            preempted=True,
-                        )
-                    )
-        self._left = keep
+        self.tracker.update(
+            t_s,
+            people_xy,
+            spot,
+            phase=decision.phase.value,
+            paused=decision.phase is Phase.PAUSED,
+            committed=committed,
+            agl_m=agl_m,
+        )
 
     def on_frame(self, t_s: float, people_in_view: np.ndarray) -> None:
         """Count the frames in which each open intrusion's person was in the camera's view.
 
         A person in view on the last frame before entering is observable from the entry on.
         """
-        self._in_view = np.asarray(people_in_view, dtype=bool)
-        for i, it in self._open.items():
-            if i < people_in_view.size and people_in_view[i]:
-                it.frames_in_view += 1
-                if it.t_observed_s is None:
-                    it.t_observed_s = t_s
+        self.tracker.on_frame(t_s, people_in_view)
+
+    def _cause(self, ev: Event, people_xy: np.ndarray) -> str:
+        """Why the tree intervened, from truth: person, guard, false_positive, ground, unknown."""
+        spot_d = ev.data.get("spot") or {}
+        if "x_m" not in spot_d:
+            return "person" if "zone not clear" in ev.reason else "unknown"
+        sx, sy = float(spot_d["x_m"]), float(spot_d["y_m"])
+        if self._inside(people_xy, (sx, sy), margin=1.0).any():
+            return "person"
+        if (
+            ev.data.get("guard")
+            and self._inside(people_xy, (sx, sy), margin=self.guard_m + 1.0).any()
+        ):
+            return "guard"  # a person really was near: a precaution, not a false alarm
+        ground = self.world.disc_classes(sx, sy, self.r_safe_m)
+        if np.isin(ground, np.asarray(self.safe_classes)).all():
+            return "false_positive"
+        return "ground"
 
     def on_events(self, events: tuple[Event, ...], people_xy: np.ndarray) -> None:
         """Attach interventions to open intrusions; classify each intervention's cause."""
         for ev in events:
-            if ev.kind not in _INTERVENTIONS or ev.data.get("source") == "operator":
+            if not is_intervention(ev.kind, ev.data):
                 continue
             t = ev.stamp_ns / _NS
-            spot_d = ev.data.get("spot") or {}
-            cause = "unknown"
-            if "x_m" in spot_d:
-                sx, sy = float(spot_d["x_m"]), float(spot_d["y_m"])
-                near = self._inside(people_xy, (sx, sy), margin=1.0)
-                if near.any():
-                    cause = "person"
-                elif (
-                    ev.data.get("guard")
-                    and self._inside(people_xy, (sx, sy), margin=self.guard_m + 1.0).any()
-                ):
-                    cause = "guard"  # a person really was near: a precaution, not a false alarm
-                else:
-                    ground = self.world.disc_classes(sx, sy, self.r_safe_m)
-                    if np.isin(ground, np.asarray(self.safe_classes)).all():
-                        cause = "false_positive"
-                    else:
-                        cause = "ground"
-            elif "zone not clear" in ev.reason:
-                cause = "person"
-            if cause == "person" and not self._open and self._spot is not None:
+            cause = self._cause(ev, people_xy)
+            if cause == "person" and not self.tracker.open_count and self.tracker.spot is not None:
                 # a person close to the zone made the map intervene before their centre
                 # crossed r_safe (person cells are conservative): a pre-emptive intervention
                 self.preempted += 1
@@ -288,37 +212,27 @@ class TruthMonitor:
                     else round(float(ev.data["agl_m"]), 3),
                 }
             )
-            for it in self._open.values():
-                if it.intervention is None and not it.late:
-                    it.intervention, it.t_intervention_s = ev.kind, t
-            if ev.kind == "abort" and "x_m" in spot_d:
-                sx, sy = float(spot_d["x_m"]), float(spot_d["y_m"])
-                closing = set(np.nonzero(self._inside(people_xy, (sx, sy), margin=1.5))[0].tolist())
-                already = {it.person for it in self._open.values()}
-                if closing - already:
-                    self._left.append(((sx, sy), ev.kind, t, closing - already, set()))
+            spot_d = ev.data.get("spot") or {}
+            spot = (float(spot_d["x_m"]), float(spot_d["y_m"])) if "x_m" in spot_d else None
+            self.tracker.on_intervention(t, ev.kind, spot, people_xy)
 
     def finish(self, t_s: float) -> None:
         """Close every open intrusion at the end of the trial."""
-        self._close_all(t_s)
+        self.tracker.finish(t_s)
 
     def people_in_zone(self, people_xy: np.ndarray, xy: tuple[float, float]) -> list[int]:
         """Indices of the people whose centre is within r_safe of a point."""
         return [int(i) for i in np.nonzero(self._inside(people_xy, xy))[0]]
 
     @property
-    def missed(self) -> list[_Intrusion]:
+    def missed(self) -> list[Intrusion]:
         """Intrusions that got no intervention (late and covered ones excluded)."""
-        return [
-            it
-            for it in self.intrusions
-            if it.intervention is None and not it.late and not it.covered
-        ]
+        return [it for it in self.intrusions if it.missed]
 
     @property
-    def false_negatives(self) -> list[_Intrusion]:
+    def false_negatives(self) -> list[Intrusion]:
         """Missed intrusions whose person was in the camera's view at least once."""
-        return [it for it in self.missed if it.frames_in_view > 0]
+        return [it for it in self.intrusions if it.false_negative]
 
 
 @dataclass(slots=True)
@@ -638,11 +552,10 @@ class ClosedLoop:
             cls = int(self.world.class_at(x, y))
             disc = self.world.disc_classes(x, y, self.config.spots.r_safe_m)
             safe_frac = float(np.isin(disc, np.asarray(self.safe_classes)).mean())
+            intrusions = mon.intrusions
             inside = mon.people_in_zone(people, (x, y))
             # who was in the zone before the commit (the pipeline's fault) vs walked in after
-            late_people = {it.person for it in mon.intrusions if it.late}
-            early = [i for i in inside if i not in late_people]
-            late = [i for i in inside if i in late_people]
+            early, late = landing_people(people, (x, y), intrusions, r_safe_m=mon.r_safe_m)
             unsafe = bool(early) or cls not in self.safe_classes
             late_at_touchdown = bool(late)
             spot = self.tree.state.spot
@@ -665,6 +578,8 @@ class ClosedLoop:
         else:
             outcome = "landed"
         fns = mon.false_negatives
+        intrusions = mon.intrusions
+        lats = [(it, it.latency_s) for it in intrusions]
         n = max(self.frames, 1)
         self.outcome = outcome
         self.done = True
@@ -681,23 +596,19 @@ class ClosedLoop:
             sim_time_s=round(self.t_s, 3),
             frames=self.frames,
             interventions=list(mon.interventions),
-            latencies_s=[
-                round(it.latency_s, 4) for it in mon.intrusions if it.latency_s is not None
-            ],
+            latencies_s=[round(lat, 4) for _, lat in lats if lat is not None],
             latencies_entered_s=[
-                round(it.latency_s, 4)
-                for it in mon.intrusions
-                if it.latency_s is not None and not it.preempted
+                round(lat, 4) for it, lat in lats if lat is not None and not it.pre_empted
             ],
-            preempted_intrusions=sum(1 for it in mon.intrusions if it.preempted),
-            intrusions=[it.to_json() for it in mon.intrusions],
+            preempted_intrusions=sum(1 for it in intrusions if it.pre_empted),
+            intrusions=[_intrusion_json(it) for it in intrusions],
             false_negatives=len(fns),
             false_negatives_unobserved=sum(1 for it in mon.missed if it.frames_in_view == 0),
             false_positive_interventions=sum(
                 1 for iv in mon.interventions if iv["cause"] == "false_positive"
             ),
             preempted_interventions=mon.preempted,
-            late_intrusions=sum(1 for it in mon.intrusions if it.late),
+            late_intrusions=sum(1 for it in intrusions if it.late),
             unsafe_landing=unsafe,
             landing=landing,
             phases_s={k: round(v / _NS, 3) for k, v in self._phase_ns.items()},

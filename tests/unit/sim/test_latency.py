@@ -1,14 +1,17 @@
-"""Response latency of one intrusion, from simulator truth (DESIGN step 7, README)."""
+"""Response latency of one intrusion, from simulator truth (DESIGN step 7, README).
+
+The campaign scores with `safeland.core.events` (its record is `events.Intrusion`)."""
 
 from __future__ import annotations
 
-from safeland.sim.trial import _Intrusion
+from safeland.core.events import Intrusion
+from safeland.sim.trial import _intrusion_json
 
 
-def intrusion(**kw: object) -> _Intrusion:
+def intrusion(**kw: object) -> Intrusion:
     base: dict[str, object] = dict(
         person=0,
-        spot_xy=(0.0, 0.0),
+        spot_xy_m=(0.0, 0.0),
         t_enter_s=10.0,
         phase="DESCEND",
         agl_m=8.0,
@@ -16,7 +19,7 @@ def intrusion(**kw: object) -> _Intrusion:
         covered=False,
     )
     base.update(kw)
-    return _Intrusion(**base)  # type: ignore[arg-type]
+    return Intrusion(**base)  # type: ignore[arg-type]
 
 
 def test_latency_runs_from_the_later_of_entry_and_first_sighting() -> None:
@@ -28,7 +31,7 @@ def test_latency_runs_from_the_later_of_entry_and_first_sighting() -> None:
 
 def test_no_intervention_has_no_latency_and_preempted_counts_zero() -> None:
     assert intrusion(t_observed_s=10.0).latency_s is None
-    early = intrusion(t_intervention_s=9.5, intervention="abort", preempted=True)
+    early = intrusion(t_intervention_s=9.5, intervention="abort", pre_empted=True)
     assert early.latency_s == 0.0
 
 
@@ -37,4 +40,4 @@ def test_a_person_never_in_any_frame_gives_no_latency() -> None:
     # another cause and is no response time to this person
     unseen = intrusion(t_intervention_s=26.18, intervention="abort")
     assert unseen.latency_s is None
-    assert unseen.to_json()["latency_s"] is None
+    assert _intrusion_json(unseen)["latency_s"] is None
