@@ -43,6 +43,20 @@ def _positive(section: str, name: str, value: float) -> None:
         raise ConfigError(f"{section}.{name}: must be a positive number, got {value!r}")
 
 
+def _at_most(section: str, name: str, value: float, limit: float, unit: str = "") -> None:
+    """An upper bound that keeps allocations and loops sane (values are checked positive first)."""
+    if value > limit:
+        raise ConfigError(f"{section}.{name}: must be at most {limit:g}{unit}, got {value!r}")
+
+
+#: the map's side in cells at most (the map holds side x side x classes float32 values)
+MAX_MAP_CELLS = 4000
+#: the finest map cell, metres
+MIN_CELL_M = 0.05
+#: the simulated world's side in raster cells at most (one byte each)
+MAX_WORLD_CELLS = 10_000
+
+
 def _fraction(section: str, name: str, value: float, *, open_low: bool = False) -> None:
     ok = isinstance(value, (int, float)) and math.isfinite(value) and 0.0 <= value <= 1.0
     if ok and open_low and value == 0.0:
@@ -75,10 +89,18 @@ class CameraConfig:
             v = getattr(self, n)
             if not (isinstance(v, int) and v > 0):
                 raise ConfigError(f"camera.{n}: must be a positive integer, got {v!r}")
+            _at_most("camera", n, v, 8192, " px")
         if not (0.0 < self.hfov_deg < 179.0):
             raise ConfigError(f"camera.hfov_deg: must be in (0, 179), got {self.hfov_deg!r}")
         if len(self.distortion) != 5:
             raise ConfigError("camera.distortion: needs 5 plumb_bob coefficients k1 k2 p1 p2 k3")
+        for k in self.distortion:
+            if not math.isfinite(k):
+                raise ConfigError(f"camera.distortion: coefficients must be finite, got {k!r}")
+        if not (-90.0 <= self.mount_pitch_deg <= 90.0):
+            raise ConfigError(
+                f"camera.mount_pitch_deg: must be in [-90, 90], got {self.mount_pitch_deg!r}"
+            )
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,8 +119,16 @@ class MapConfig:
         _positive("map", "cell_m", self.cell_m)
         _fraction("map", "evidence_threshold", self.evidence_threshold, open_low=True)
         _positive("map", "max_range_agl_factor", self.max_range_agl_factor)
+        _at_most("map", "max_range_agl_factor", self.max_range_agl_factor, 100.0)
+        if self.cell_m < MIN_CELL_M:
+            raise ConfigError(f"map.cell_m: must be at least {MIN_CELL_M} m, got {self.cell_m!r}")
         if self.size_m / self.cell_m < 8:
             raise ConfigError("map.size_m: must span at least 8 cells")
+        if self.size_m / self.cell_m > MAX_MAP_CELLS:
+            raise ConfigError(
+                f"map.size_m: at most {MAX_MAP_CELLS} cells a side (size_m / cell_m), got "
+                f"{self.size_m!r} / {self.cell_m!r} = {self.size_m / self.cell_m:.0f}"
+            )
 
     @property
     def cells(self) -> int:
@@ -140,6 +170,7 @@ class SpotsConfig:
 
     def __post_init__(self) -> None:
         _positive("spots", "r_safe_m", self.r_safe_m)
+        _at_most("spots", "r_safe_m", self.r_safe_m, 100.0, " m")
         if not self.safe_classes:
             raise ConfigError("spots.safe_classes: needs at least one class")
         _class_names("spots", "safe_classes", self.safe_classes)
@@ -193,13 +224,15 @@ class BehaviorConfig:
             "reject_s",
         ):
             _positive("behavior", n, getattr(self, n))
+        for n in ("search_altitude_m", "guard_altitude_m"):
+            _at_most("behavior", n, getattr(self, n), 1000.0, " m")
         if not (self.landing_altitude_m < self.min_radius_altitude_m < self.search_altitude_m):
             raise ConfigError(
                 "behavior.min_radius_altitude_m: need landing < min_radius < search altitude"
             )
         g = self.guard_m
-        if not (isinstance(g, (int, float)) and math.isfinite(g) and g >= 0.0):
-            raise ConfigError(f"behavior.guard_m: must be a number >= 0, got {g!r}")
+        if not (isinstance(g, (int, float)) and math.isfinite(g) and 0.0 <= g <= 100.0):
+            raise ConfigError(f"behavior.guard_m: must be a number in [0, 100], got {g!r}")
         if not self.guard_altitude_m > self.landing_altitude_m:
             raise ConfigError(
                 "behavior.guard_altitude_m: must be above the landing altitude, "
@@ -226,9 +259,9 @@ class SegmentationConfig:
                 "segmentation.backend: must be one of truth, noisy, segformer, onnx, model; "
                 f"got {self.backend!r}"
             )
-        if not (isinstance(self.threads, int) and self.threads > 0):
+        if not (isinstance(self.threads, int) and 0 < self.threads <= 256):
             raise ConfigError(
-                f"segmentation.threads: must be a positive integer, got {self.threads!r}"
+                f"segmentation.threads: must be an integer in 1-256, got {self.threads!r}"
             )
 
 
@@ -322,6 +355,28 @@ class SimConfig:
             raise ConfigError(f"sim.scene: must be industrial, urban or rural, got {self.scene!r}")
         if self.physics_hz < self.telemetry_hz:
             raise ConfigError("sim.physics_hz: must be >= sim.telemetry_hz")
+        for n, limit, unit in (
+            ("perception_hz", 100.0, " Hz"),
+            ("telemetry_hz", 1000.0, " Hz"),
+            ("physics_hz", 1000.0, " Hz"),
+            ("altitude_m", 1000.0, " m"),
+            ("max_time_s", 86_400.0, " s"),
+            ("max_h_speed_m_s", 100.0, " m/s"),
+            ("max_v_speed_m_s", 100.0, " m/s"),
+            ("max_accel_m_s2", 100.0, " m/s^2"),
+            ("land_speed_m_s", 100.0, " m/s"),
+            ("people_spread_m", 10_000.0, " m"),
+            ("noise_blur_px", 100.0, " px"),
+            ("noise_false_person_rate", 1000.0, ""),
+        ):
+            _at_most("sim", n, getattr(self, n), limit, unit)
+        if self.world_res_m < 0.01:
+            raise ConfigError(f"sim.world_res_m: must be at least 0.01 m, got {self.world_res_m!r}")
+        if self.world_size_m / self.world_res_m > MAX_WORLD_CELLS:
+            raise ConfigError(
+                f"sim.world_size_m: at most {MAX_WORLD_CELLS} raster cells a side "
+                f"(world_size_m / world_res_m), got {self.world_size_m / self.world_res_m:.0f}"
+            )
 
 
 @dataclass(frozen=True, slots=True)
@@ -405,6 +460,10 @@ def config_from_dict(data: dict[str, Any]) -> SafelandConfig:
     return _merge(SafelandConfig(), data, prefix="")
 
 
+#: a config file larger than this is refused unread
+_MAX_CONFIG_BYTES = 1 << 20
+
+
 def load_config(path: str | Path | None) -> SafelandConfig:
     """Load a TOML file over the defaults; `None` gives the defaults.
 
@@ -415,13 +474,21 @@ def load_config(path: str | Path | None) -> SafelandConfig:
         return SafelandConfig()
     p = Path(path)
     try:
+        if p.stat().st_size > _MAX_CONFIG_BYTES:
+            raise ConfigError(f"{p}: not a config (over {_MAX_CONFIG_BYTES >> 20} MiB)")
         text = p.read_text(encoding="utf-8")
     except OSError as err:
         raise ConfigError(f"{p}: cannot read config ({err.strerror or err})") from err
+    except UnicodeDecodeError as err:
+        raise ConfigError(
+            f"{p}: not UTF-8 text (byte {err.start}); a config is a TOML file in UTF-8"
+        ) from err
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{p}: invalid TOML ({err})") from err
+    except RecursionError as err:  # deeply nested arrays or tables
+        raise ConfigError(f"{p}: invalid TOML (nested too deeply)") from err
     return config_from_dict(data)
 
 
