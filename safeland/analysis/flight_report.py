@@ -10,7 +10,7 @@ import numpy as np
 import numpy.typing as npt
 
 from safeland.analysis import svg
-from safeland.analysis.html import fmt, page, png_data_uri, table
+from safeland.analysis.html import cards, fmt, page, png_data_uri, table
 from safeland.analysis.metrics import FlightMetrics, min_distance_m, zone_dynamic_cells
 from safeland.analysis.streams import FlightStreams, GridSample
 from safeland.core.classes import CLASS_NAMES, DYNAMIC_CLASSES, PALETTE_RGB, UNKNOWN
@@ -135,7 +135,7 @@ def _t(s: FlightStreams, ns: int | None) -> str:
 def _summary(s: FlightStreams, m: FlightMetrics) -> str:
     cls = {"landed": "ok", "unsafe_landing": "bad"}.get(m.outcome, "warn")
     lat = [i.latency_s for i in m.intrusions if i.latency_s is not None]
-    cards = [
+    items = [
         ("outcome", f"<span class='{cls}'>{escape(m.outcome.replace('_', ' '))}</span>"),
         ("duration", f"{m.duration_s:.1f} s"),
         ("frames", str(len(s.frames) or m.counts.get("camera", 0))),
@@ -146,11 +146,7 @@ def _summary(s: FlightStreams, m: FlightMetrics) -> str:
         ("false positives", str(len(m.false_positives))),
         ("false negatives", str(len(m.false_negatives))),
     ]
-    html = "<div class='cards'>" + "".join(
-        f"<div class='card'><div class='v'>{v}</div><div class='k'>{escape(k)}</div></div>"
-        for k, v in cards
-    )
-    html += "</div>"
+    html = cards(items)
     td = (
         f"touchdown at {m.touchdown_ns and s.t_s(m.touchdown_ns):.2f} s"
         if m.touchdown_ns
@@ -174,14 +170,15 @@ def _summary(s: FlightStreams, m: FlightMetrics) -> str:
     return html
 
 
-def _timeline(s: FlightStreams, m: FlightMetrics) -> str:
-    t_end = s.t_s(s.end_ns)
+def _altitude_series(s: FlightStreams) -> tuple[list[float], list[float]]:
+    """(t_s, agl_m) from the pose track, else from the frames."""
     if len(s.track_ns):
-        ts = [s.t_s(int(t)) for t in s.track_ns]
-        agl = [float(a) for a in s.track_agl_m]
-    else:
-        ts = [s.t_s(f.stamp_ns) for f in s.frames]
-        agl = [f.agl_m for f in s.frames]
+        return [s.t_s(int(t)) for t in s.track_ns], [float(a) for a in s.track_agl_m]
+    return [s.t_s(f.stamp_ns) for f in s.frames], [f.agl_m for f in s.frames]
+
+
+def _timeline_bands(s: FlightStreams, m: FlightMetrics) -> list[svg.Band]:
+    """Phases, then intrusions and false positives as thinner bands below them."""
     bands = [svg.Band(s.t_s(a), s.t_s(b), PHASE_COLORS.get(p, "#999"), p) for p, a, b in m.phases]
     for i in m.intrusions:
         bands.append(
@@ -193,18 +190,25 @@ def _timeline(s: FlightStreams, m: FlightMetrics) -> str:
                 f.t_s, f.t_s + max(f.duration_s, 0.05), "#d63384", "false positive", 0.55, 0.16
             )
         )
+    return bands
+
+
+_MARKED_EVENTS = (
+    "pause",
+    "abort",
+    "reroute",
+    "resume",
+    "operator",
+    "watchdog",
+    "spot_selected",
+    "landed",
+)
+
+
+def _timeline_markers(s: FlightStreams) -> list[svg.Marker]:
     markers = []
     for e in s.events:
-        if e.kind in (
-            "pause",
-            "abort",
-            "reroute",
-            "resume",
-            "operator",
-            "watchdog",
-            "spot_selected",
-            "landed",
-        ):
+        if e.kind in _MARKED_EVENTS:
             label = e.kind if e.kind != "operator" else f"operator: {e.data.get('command', '')}"
             markers.append(
                 svg.Marker(
@@ -214,6 +218,10 @@ def _timeline(s: FlightStreams, m: FlightMetrics) -> str:
                     dash=e.kind in ("resume", "spot_selected"),
                 )
             )
+    return markers
+
+
+def _timeline_legend(m: FlightMetrics) -> list[tuple[str, str]]:
     used = []
     for p, _, _ in m.phases:
         if p not in used:
@@ -223,89 +231,92 @@ def _timeline(s: FlightStreams, m: FlightMetrics) -> str:
         legend.append(("intrusion", "#e8590c"))
     if m.false_positives:
         legend.append(("false positive", "#d63384"))
-    plot = svg.line_plot(
-        [svg.Series(ts, agl, color="#111", label="AGL")],
-        bands=bands,
-        markers=markers[:40],
+    return legend
+
+
+def _nearest_person_plot(s: FlightStreams, m: FlightMetrics, t_end: float) -> str:
+    """The nearest real person to the selected spot against r_safe (truth only)."""
+    if not s.has_truth:
+        return ""
+    if not any(f.people_xy_m is not None and len(f.people_xy_m) for f in s.frames):
+        return "<p class='note'>No real people in the scene (truth).</p>"
+    xs, ds = [], []
+    for fr in s.frames:
+        st = s.state_before(fr.stamp_ns)
+        if st is None or st.selected_xy_m is None:
+            continue
+        xs.append(s.t_s(fr.stamp_ns))
+        d = min_distance_m(fr.people_xy_m, st.selected_xy_m)
+        ds.append(min(d, 15.0))
+    return svg.line_plot(
+        [
+            svg.Series(xs, ds, color="#e8590c", label="nearest person"),
+            svg.Series([0.0, t_end], [m.r_safe_m, m.r_safe_m], color="#cf222e", width=1.0),
+        ],
         x_range=(0.0, max(t_end, 1e-3)),
-        legend=legend,
+        y_range=(0.0, 15.0),
+        legend=[("nearest real person to the spot (m)", "#e8590c"), ("r_safe", "#cf222e")],
+        x_label="time (s)",
+        y_label="distance (m)",
+        title="Landing zone: the nearest real person",
+        height=200,
+    )
+
+
+def _zone_cells_plot(s: FlightStreams, m: FlightMetrics, t_end: float) -> str:
+    """Dynamic-class cells in the selected zone of each recorded map grid."""
+    dyn_x, dyn_y = [], []
+    for g in s.grids:
+        st = s.state_before(g.stamp_ns) or s.state_at(g.stamp_ns)
+        if st is None or st.selected_xy_m is None:
+            continue
+        dyn_x.append(s.t_s(g.stamp_ns))
+        dyn_y.append(float(zone_dynamic_cells(g, st.selected_xy_m, m.r_safe_m)))
+    if not dyn_x:
+        return ""
+    return svg.line_plot(
+        [svg.Series(dyn_x, dyn_y, color="#8250df", step=True)],
+        x_range=(0.0, max(t_end, 1e-3)),
+        x_label="time (s)",
+        y_label="cells",
+        title="Landing zone: dynamic-class cells in the recorded map grids"
+        + (f" (one every {_grid_period_s(s):.1f} s)" if len(s.grids) > 1 else ""),
+        height=180,
+    )
+
+
+def _timeline(s: FlightStreams, m: FlightMetrics) -> str:
+    t_end = s.t_s(s.end_ns)
+    ts, agl = _altitude_series(s)
+    html = svg.line_plot(
+        [svg.Series(ts, agl, color="#111", label="AGL")],
+        bands=_timeline_bands(s, m),
+        markers=_timeline_markers(s)[:40],
+        x_range=(0.0, max(t_end, 1e-3)),
+        legend=_timeline_legend(m),
         x_label="time since start of recording (s)",
         y_label="height above ground (m)",
         title="Altitude, phases and interventions",
     )
-    html = plot
     # zone occupancy: nearest real person and map dynamic cells, against r_safe
-    if s.has_truth or s.grids:
-        series = []
-        if s.has_truth:
-            xs, ds = [], []
-            for fr in s.frames:
-                st = s.state_before(fr.stamp_ns)
-                if st is None or st.selected_xy_m is None:
-                    continue
-                xs.append(s.t_s(fr.stamp_ns))
-                d = min_distance_m(fr.people_xy_m, st.selected_xy_m)
-                ds.append(min(d, 15.0))
-            series.append(svg.Series(xs, ds, color="#e8590c", label="nearest person"))
-            series.append(
-                svg.Series([0.0, t_end], [m.r_safe_m, m.r_safe_m], color="#cf222e", width=1.0)
-            )
-        anyone = any(f.people_xy_m is not None and len(f.people_xy_m) for f in s.frames)
-        plot2 = (
-            svg.line_plot(
-                series or [svg.Series([0.0], [0.0])],
-                x_range=(0.0, max(t_end, 1e-3)),
-                y_range=(0.0, 15.0),
-                legend=[("nearest real person to the spot (m)", "#e8590c"), ("r_safe", "#cf222e")]
-                if s.has_truth
-                else (),
-                x_label="time (s)",
-                y_label="distance (m)",
-                title="Landing zone: the nearest real person",
-                height=200,
-            )
-            if s.has_truth and anyone
-            else "<p class='note'>No real people in the scene (truth).</p>"
-            if s.has_truth
-            else ""
-        )
-        dyn_x, dyn_y = [], []
-        for g in s.grids:
-            st = s.state_before(g.stamp_ns) or s.state_at(g.stamp_ns)
-            if st is None or st.selected_xy_m is None:
-                continue
-            dyn_x.append(s.t_s(g.stamp_ns))
-            dyn_y.append(float(zone_dynamic_cells(g, st.selected_xy_m, m.r_safe_m)))
-        plot3 = (
-            svg.line_plot(
-                [svg.Series(dyn_x, dyn_y, color="#8250df", step=True)],
-                x_range=(0.0, max(t_end, 1e-3)),
-                x_label="time (s)",
-                y_label="cells",
-                title="Landing zone: dynamic-class cells in the recorded map grids"
-                + (f" (one every {_grid_period_s(s):.1f} s)" if len(s.grids) > 1 else ""),
-                height=180,
-            )
-            if dyn_x
-            else ""
-        )
-        html += plot2 + plot3
-    return html
+    return html + _nearest_person_plot(s, m, t_end) + _zone_cells_plot(s, m, t_end)
 
 
-def _intrusions(s: FlightStreams, m: FlightMetrics) -> str:
-    if not m.intrusions:
-        pre = sum(1 for c in m.intervention_causes if c.endswith("(pre-emptive)"))
-        extra = (
-            f" {pre} intervention(s) pre-empted a person at the zone's edge (their map cells were "
-            "inside r_safe before their centre): see the interventions above."
-            if pre
-            else ""
-        )
-        return (
-            "<p class='note'>No obstacle entered the selected landing zone while it was "
-            f"guarded.{extra}</p>"
-        )
+def _no_intrusions(m: FlightMetrics) -> str:
+    pre = sum(1 for c in m.intervention_causes if c.endswith("(pre-emptive)"))
+    extra = (
+        f" {pre} intervention(s) pre-empted a person at the zone's edge (their map cells were "
+        "inside r_safe before their centre): see the interventions above."
+        if pre
+        else ""
+    )
+    return (
+        "<p class='note'>No obstacle entered the selected landing zone while it was "
+        f"guarded.{extra}</p>"
+    )
+
+
+def _intrusion_table(s: FlightStreams, m: FlightMetrics) -> str:
     rows = []
     for i in m.intrusions:
         rows.append(
@@ -322,7 +333,7 @@ def _intrusions(s: FlightStreams, m: FlightMetrics) -> str:
                 i.response_reason or "-",
             ]
         )
-    html = table(
+    return table(
         [
             "entry (s)",
             "response",
@@ -338,35 +349,47 @@ def _intrusions(s: FlightStreams, m: FlightMetrics) -> str:
         rows,
         numeric=(0, 2, 3, 4, 6, 7, 8),
     )
+
+
+def _latency_bars(m: FlightMetrics) -> str:
+    """Detection and processing delay of each answered intrusion, as stacked bars."""
     answered = [i for i in m.intrusions if i.latency_s is not None]
-    if answered:
-        vmax = max(i.latency_s or 0 for i in answered) * 1.6 or 1.0
-        ax = svg.Axes(
-            (0.0, vmax),
-            (0.0, len(answered)),
-            height=84 + 30 * len(answered),
-            y_ticks=False,
-            x_label="seconds from entry",
-            title="Response latency per intrusion",
+    if not answered:
+        return ""
+    vmax = max(i.latency_s or 0 for i in answered) * 1.6 or 1.0
+    ax = svg.Axes(
+        (0.0, vmax),
+        (0.0, len(answered)),
+        height=84 + 30 * len(answered),
+        y_ticks=False,
+        x_label="seconds from entry",
+        title="Response latency per intrusion",
+    )
+    for k, i in enumerate(answered):
+        y0, y1 = len(answered) - k - 0.8, len(answered) - k - 0.2
+        d = i.detection_delay_s or 0.0
+        ax.rect(0.0, d, y0, y1, "#1f6feb", f"detection {d:.3f} s")
+        ax.rect(
+            d,
+            d + (i.processing_delay_s or 0.0),
+            y0,
+            y1,
+            "#fb8500",
+            f"processing {i.processing_delay_s or 0:.3f} s",
         )
-        for k, i in enumerate(answered):
-            y0, y1 = len(answered) - k - 0.8, len(answered) - k - 0.2
-            d = i.detection_delay_s or 0.0
-            ax.rect(0.0, d, y0, y1, "#1f6feb", f"detection {d:.3f} s")
-            ax.rect(
-                d,
-                d + (i.processing_delay_s or 0.0),
-                y0,
-                y1,
-                "#fb8500",
-                f"processing {i.processing_delay_s or 0:.3f} s",
-            )
-            lat = i.latency_s or 0.0
-            label = f"  {i.response} {lat:.2f} s (entry t={i.t_s:.1f} s)"
-            ax.text(lat, (y0 + y1) / 2 - 0.12, label, size=10)
-        html += ax.render([("detection delay", "#1f6feb"), ("processing delay", "#fb8500")])
-    html += (
-        "<p class='note'>Latency = detection delay (entry to the first frame whose segmentation "
+        lat = i.latency_s or 0.0
+        label = f"  {i.response} {lat:.2f} s (entry t={i.t_s:.1f} s)"
+        ax.text(lat, (y0 + y1) / 2 - 0.12, label, size=10)
+    return ax.render([("detection delay", "#1f6feb"), ("processing delay", "#fb8500")])
+
+
+def _intrusions(s: FlightStreams, m: FlightMetrics) -> str:
+    if not m.intrusions:
+        return _no_intrusions(m)
+    return (
+        _intrusion_table(s, m)
+        + _latency_bars(m)
+        + "<p class='note'>Latency = detection delay (entry to the first frame whose segmentation "
         "shows the obstacle in the zone) + processing delay (that frame's stamp to the "
         "intervention's stamp, plus the intervention tick's compute time). Entry "
         + (
@@ -378,7 +401,6 @@ def _intrusions(s: FlightStreams, m: FlightMetrics) -> str:
         )
         + "</p>"
     )
-    return html
 
 
 def _false(s: FlightStreams, m: FlightMetrics) -> str:
@@ -550,28 +572,29 @@ def _interventions(s: FlightStreams, m: FlightMetrics) -> str:
     return table(["t (s)", "kind", "reason", "cause (analysis)", "AGL"], rows, numeric=(0, 4))
 
 
+def _operator_actions(s: FlightStreams, m: FlightMetrics) -> str:
+    if not m.operator_actions:
+        return "<p class='note'>No operator actions.</p>"
+    rows = []
+    for e in m.operator_actions:
+        accepted = e.data.get("accepted")
+        rows.append(
+            [
+                f"{s.t_s(e.stamp_ns):.2f}",
+                e.kind,
+                str(e.data.get("command", "")),
+                str(e.data.get("client_id", e.data.get("client", ""))),
+                "-" if accepted is None else ("yes" if accepted else "refused"),
+                e.reason,
+            ]
+        )
+    return "<h3>Operator actions</h3>" + table(
+        ["t (s)", "event", "command", "client", "accepted", "reason"], rows, numeric=(0,)
+    )
+
+
 def flight_report_html(s: FlightStreams, m: FlightMetrics) -> str:
     """The whole flight report page."""
-    ops = ""
-    if m.operator_actions:
-        rows = []
-        for e in m.operator_actions:
-            accepted = e.data.get("accepted")
-            rows.append(
-                [
-                    f"{s.t_s(e.stamp_ns):.2f}",
-                    e.kind,
-                    str(e.data.get("command", "")),
-                    str(e.data.get("client_id", e.data.get("client", ""))),
-                    "-" if accepted is None else ("yes" if accepted else "refused"),
-                    e.reason,
-                ]
-            )
-        ops = "<h3>Operator actions</h3>" + table(
-            ["t (s)", "event", "command", "client", "accepted", "reason"], rows, numeric=(0,)
-        )
-    else:
-        ops = "<p class='note'>No operator actions.</p>"
     body = (
         f"<h1>SafeLand flight report</h1><div class='sub'>{escape(s.name)}</div>"
         + _summary(s, m)
@@ -579,7 +602,7 @@ def flight_report_html(s: FlightStreams, m: FlightMetrics) -> str:
         + _timeline(s, m)
         + "<h2>Interventions and operator actions</h2>"
         + _interventions(s, m)
-        + ops
+        + _operator_actions(s, m)
         + "<h2>Response latency per intrusion</h2>"
         + _intrusions(s, m)
         + "<h2>False positives and false negatives</h2>"

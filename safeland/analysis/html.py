@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["Raw", "fmt", "page", "png_data_uri", "table"]
+__all__ = ["Raw", "cards", "fmt", "page", "png_data_uri", "table"]
 
 SVG_NS = "http://www.w3.org/2000/svg"
 _CSS = """
@@ -64,6 +64,18 @@ def table(
             cells.append(f"<td{cls}>{text}</td>")
         body.append("<tr>" + "".join(cells) + "</tr>")
     return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
+
+
+def cards(items: Sequence[tuple[str, str]]) -> str:
+    """A row of figure cards: (label, value); labels are escaped, values are HTML."""
+    return (
+        "<div class='cards'>"
+        + "".join(
+            f"<div class='card'><div class='v'>{v}</div><div class='k'>{escape(k)}</div></div>"
+            for k, v in items
+        )
+        + "</div>"
+    )
 
 
 class Raw:
