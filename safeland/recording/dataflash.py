@@ -59,10 +59,10 @@ ERR_SUBSYSTEMS = {
 }
 #: ArduPilot LogEvent ids used here
 _EV_ARMED, _EV_DISARMED, _EV_LAND_MAYBE, _EV_LAND_COMPLETE, _EV_NOT_LANDED = 10, 11, 17, 18, 28
-_TYPES = [
+_TYPES = {
     "ATT", "XKF1", "NKF1", "EKF1", "CTUN", "POS", "RFND", "TERR", "MODE", "MSG", "EV", "ERR",
     "ARM", "CAM", "TRIG", "RAD", "STAT", "VER",
-]  # fmt: skip
+}  # fmt: skip
 _RFND_GOOD = 4
 
 
@@ -112,7 +112,9 @@ def read_dataflash(path: str | Path, *, text: bool = False) -> AutopilotLog:
     with contextlib.redirect_stdout(chatter), contextlib.redirect_stderr(chatter):
         while True:
             try:
-                m = r.recv_match(type=_TYPES)
+                # every record, not recv_match(type=...): records without a time field (EV)
+                # take the clock of the records before them, as in pymavlink's own reading
+                m = r.recv_msg()
             except Exception as err:  # a record DFReader cannot unpack: stop, keep what came
                 log.problems.append(f"{p.name}: reading stopped at a bad record ({err})")
                 break
@@ -123,6 +125,8 @@ def read_dataflash(path: str | Path, *, text: bool = False) -> AutopilotLog:
             counts[mt] = counts.get(mt, 0) + 1
             t = float(m._timestamp)
             stamps.append(t)
+            if mt not in _TYPES:
+                continue
             if mt == "ATT":
                 att.append((t, math.radians(m.Roll), math.radians(m.Pitch), math.radians(m.Yaw)))
             elif mt in ekf:

@@ -45,7 +45,7 @@ _NAMES = {
     "ulog": "a PX4 ULog",
     "dataflash": "an ArduPilot DataFlash log",
     "dataflash_text": "an ArduPilot DataFlash text log",
-    "tlog": "a MAVLink telemetry log (tlog)",
+    "tlog": "a MAVLink tlog",
     "results": "a campaign RESULTS.json",
     "empty": "an empty file",
     "missing": "missing",
@@ -170,7 +170,7 @@ def not_a_recording_message(path: str | Path, seen: Sniffed | None = None) -> st
     if s.is_log:
         return (
             f"{p} is {s.name} (telemetry only, no camera): review it with "
-            f"`safeland report {p}`; camera recordings are MCAP, rosbag2 or ROS 1 bags"
+            f"`safeland report {p}`; this command needs a camera recording (the tool {formats})"
         )
     if s.kind == "results":
         return f"{p} is {s.name}: review it with `safeland report {p}`"

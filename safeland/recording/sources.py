@@ -523,6 +523,6 @@ def open_source(path: str | Path) -> Source:
             return Ros1ScanSource(p, str(err.__cause__ or err))
     if head.startswith(b"SQLite format 3"):
         return Sqlite3Source([p], p.name)
-    raise RecordingError(
-        f"{p}: not a recording (expected an .mcap file, a rosbag2 folder or a ROS 1 .bag)"
-    )
+    from safeland.recording.sniff import not_a_recording_message
+
+    raise RecordingError(not_a_recording_message(p))
