@@ -54,7 +54,20 @@ def run(args: argparse.Namespace) -> int:
     if not src.exists():
         raise RecordingError(f"{src}: no such file or folder")
     out = Path(args.out)
-    if _is_results(src):
+    from safeland.recording.sniff import sniff
+
+    if sniff(src).is_log:  # PX4 ULog, ArduPilot DataFlash, MAVLink tlog: telemetry review
+        from safeland.analysis.telemetry_review import review_log, telemetry_report_html
+        from safeland.recording.autopilot_log import read_autopilot_log
+
+        log = read_autopilot_log(src)
+        for problem in log.problems:  # also in the report
+            print(f"safeland: warning: {problem}", file=sys.stderr)
+        review = review_log(log)
+        _write(out, telemetry_report_html(review, log))
+        figures = review.to_json()
+        line = review.summary_line()
+    elif _is_results(src):
         from safeland.analysis.campaign import campaign_metrics, campaign_report_html, load_results
 
         c = campaign_metrics(load_results(src))
