@@ -116,6 +116,16 @@ def run(args: argparse.Namespace) -> int:
 
     if not (args.connect_timeout > 0):
         raise InvalidInputError("live: --connect-timeout must be positive")
+    if Path(args.mavlink).is_file():  # a recorded log is not a link (pymavlink would replay it)
+        from safeland.recording.sniff import sniff
+
+        seen = sniff(args.mavlink)
+        if seen.is_log:
+            what = {"ulog": "PX4 ULog", "tlog": "MAVLink tlog"}.get(seen.kind, "DataFlash")
+            raise InvalidInputError(
+                f"{args.mavlink} is a recorded log ({what}): review it with "
+                f"`safeland report {args.mavlink}`"
+            )
     cfg = load_config(args.config)
     stop = threading.Event()
 
