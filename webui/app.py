@@ -23,7 +23,7 @@ from webui.scene import SceneLayers
 from webui.session import DemoSettings, NewLanding, OperatorRequest, SnapshotSource, UnlockEvent
 from webui.snapshot import Snapshot
 
-__all__ = ["GroundStation", "check_bind_host", "is_loopback"]
+__all__ = ["GroundStation", "check_bind_host", "check_port_free", "is_loopback"]
 
 
 def is_loopback(host: str) -> bool:
@@ -51,6 +51,30 @@ def check_bind_host(host: str, pin: str) -> None:
             f"--host {host} is not a loopback address: set --operator-pin PIN "
             "(or SAFELAND_OPERATOR_PIN) before serving the page beyond this machine"
         )
+
+
+def check_port_free(host: str, port: int) -> None:
+    """Refuse a port another process holds (viser would silently move to the next one).
+
+    Raises:
+        ConfigError: the port is in use (or the host cannot be bound).
+    """
+    if port == 0:
+        return
+    try:
+        infos = socket.getaddrinfo(host or None, port, type=socket.SOCK_STREAM)
+    except OSError as err:
+        raise ConfigError(f"--host {host}: cannot resolve ({err.strerror or err})") from err
+    family, _type, _proto, _name, addr = infos[0]
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server binds
+        try:
+            s.bind(addr)
+        except OSError as err:
+            raise ConfigError(
+                f"--port {port}: cannot serve on {host}:{port} ({err.strerror or err}); "
+                "another process holds it: stop it or pick another --port (0 = any free port)"
+            ) from err
 
 
 class _ClientControls:
@@ -156,7 +180,11 @@ class GroundStation:
     ) -> None:
         self.source = source
         self.gate = gate
+        check_port_free(host, port)
         self.server = viser.ViserServer(host=host, port=port, label="SafeLand", verbose=False)
+        if port and self.server.get_port() != port:  # taken between the check and the bind
+            self.server.stop()
+            raise ConfigError(f"--port {port}: in use (another process took it); pick another")
         self.server.gui.configure_theme(control_width="large", dark_mode=False)
         self.layers = SceneLayers(self.server)
         self.operator_folder: Any = None
@@ -169,6 +197,9 @@ class GroundStation:
                 self.extra = extra_controls(self.server)
 
         self.panels = Panels(self.server, title=title, top=top)
+        config = getattr(source, "config", None)  # the session's or replay's SafelandConfig
+        if config is not None:  # the 2D map's guard ring around the selected spot
+            self.panels.map2d.guard_m = float(config.behavior.guard_m)
         self._clients: dict[int, _ClientControls] = {}
         self._lock = threading.Lock()
         #: serialises per-client GUI building: a shared folder is one `with` context at a time
@@ -185,6 +216,7 @@ class GroundStation:
         @people.on_update
         def _(_: viser.GuiEvent) -> None:
             self.layers.show_people = bool(people.value)
+            self.panels.map2d.show_people = bool(people.value)
 
         if source.mode == "demo" and demo_choices is not None:
             self._demo_controls(demo_choices)

@@ -40,16 +40,20 @@ def _serve_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--port", type=int, default=8080, help="port (0 = any free port)")
 
 
-def _check_port(port: int) -> None:
+def _check_port(host: str, port: int) -> None:
+    """Range, and refuse a port in use before any flight is loaded (viser would move on)."""
     if not 0 <= port <= 65535:
         raise ConfigError(f"--port: must be in 0..65535, got {port}")
+    from webui.app import check_port_free
+
+    check_port_free(host, port)
 
 
 def run_demo(args: argparse.Namespace) -> int:
     """Serve the closed-loop demo until Ctrl-C."""
     from safeland.core.config import load_config
 
-    _check_port(args.port)
+    _check_port(args.host, args.port)
     if not 0 <= args.people <= 50:
         raise ConfigError(f"--people: must be in 0..50, got {args.people}")
     from webui.app import check_bind_host
@@ -82,7 +86,7 @@ def run_replay(args: argparse.Namespace) -> int:
     """Serve the replay page until Ctrl-C."""
     from safeland.core.config import load_config
 
-    _check_port(args.port)
+    _check_port(args.host, args.port)
     if not 0.25 <= args.speed <= 16:
         raise ConfigError(f"--speed: must be in 0.25..16, got {args.speed}")
     from webui.app import check_bind_host
