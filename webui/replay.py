@@ -1,7 +1,8 @@
 """`safeland replay FLIGHT`: review a recording on the ground-station page.
 
-The flight is run through the pipeline once at load (progress on stderr) and each frame's result
-is kept compactly (class maps zlib-compressed, camera as JPEG), so seeking is instant. A re-run
+The flight is run through the pipeline once at load (progress on stderr), by the same offline loop
+as `safeland process` (`safeland.drive.offline.OfflineLoop`), and each frame's result is kept
+compactly (class maps zlib-compressed, camera as JPEG), so seeking is instant. A re-run
 with other parameters (alpha, r_safe, safe classes) runs in the background and the timeline lists
 the frames where its decisions differ. A replay executes nothing.
 """
@@ -9,11 +10,9 @@ the frames where its decisions differ. A replay executes nothing.
 from __future__ import annotations
 
 import queue
-import sys
 import threading
 import time
 import zlib
-from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -28,8 +27,10 @@ from safeland.core.classes import CLASS_NAMES
 from safeland.core.config import SafelandConfig
 from safeland.core.decision import Command, Decision, Event, Phase
 from safeland.core.errors import SafelandError
-from safeland.core.pipeline import Frame, LandingPipeline
+from safeland.core.pipeline import Frame
 from safeland.core.spots import HistoryEntry, LandingSpot
+from safeland.drive.offline import OfflineLoop, recording_pipeline
+from safeland.recording.reader import Flight, open_flight
 from webui.scene import ring_segments
 from webui.session import INTERVENTION_KINDS, _IntrusionClock
 from webui.snapshot import LogLine, Snapshot
@@ -134,58 +135,44 @@ def _compact(frame: Frame, d: Decision, t_s: float, latency_ms: float | None) ->
     )
 
 
-def make_pipeline(config: SafelandConfig, *, has_truth: bool) -> LandingPipeline:
-    """The pipeline a replay runs: the landing tree (when installed) and the configured segmenter.
-
-    Frames with simulator truth use the truth segmenter unless another backend is configured.
-    """
-    from safeland.segmentation import make_segmenter
-
-    seg_cfg = config.segmentation
-    if not has_truth and seg_cfg.backend in ("truth", "noisy"):
-        seg_cfg = replace(seg_cfg, backend="model")
-    segmenter = make_segmenter(seg_cfg)
-    from safeland.behavior.tree import LandingTree
-
-    behavior = LandingTree(config)
-    return LandingPipeline(config, segmenter=segmenter, behavior=behavior)
-
-
 def run_flight(
-    frames: Iterable[Frame],
+    flight: Flight,
     config: SafelandConfig,
     *,
     start_ns: int | None = None,
-    total: int | None = None,
     progress: bool = True,
     cancel: threading.Event | None = None,
 ) -> list[ReplayFrame]:
-    """Run the pipeline over a flight's frames and keep each frame's result compactly."""
-    from tqdm import tqdm
+    """Run a recording through the offline loop and keep each frame's result compactly.
 
+    The pipeline is the assembly's for a recording with the configured segmenter (a truth-based
+    one falls back to the model on a flight without truth). Events of the telemetry ticks between
+    two frames are shown with the later frame. `start_ns` is time zero (None: the first frame).
+    """
     out: list[ReplayFrame] = []
-    pipe: LandingPipeline | None = None
+    mode, pipe = recording_pipeline(flight, config, None)
     clock = _IntrusionClock(config.spots.r_safe_m)
-    it = tqdm(
-        frames,
-        total=total,
+    # images and truth for the page's camera panel and people even when the segmenter needs neither;
+    # segmentation in this thread, so the page's stage timings show it
+    with OfflineLoop(
+        flight,
+        pipe,
+        mode=mode,
+        images=True,
+        truth=True,
+        prefetch_segmentation=False,
+        progress=progress,
         desc="replay",
-        unit="frame",
-        file=sys.stderr,
-        disable=not progress,
-        leave=False,
-    )
-    for frame in it:
-        if cancel is not None and cancel.is_set():
-            break
-        if pipe is None:
-            pipe = make_pipeline(config, has_truth=frame.truth_classes is not None)
+        cancel=cancel,
+    ) as loop:
+        for st in loop:
+            frame, d = st.frame, st.decision
+            if st.telemetry:
+                d = replace(d, events=st.events)
             start_ns = frame.stamp_ns if start_ns is None else start_ns
-        assert start_ns is not None
-        d = pipe.step(frame)
-        t_s = (frame.stamp_ns - start_ns) / 1e9
-        lat = clock.update(t_s, d, frame.people_xy_m)
-        out.append(_compact(frame, d, t_s, lat))
+            t_s = (frame.stamp_ns - start_ns) / 1e9
+            lat = clock.update(t_s, d, frame.people_xy_m)
+            out.append(_compact(frame, d, t_s, lat))
     return out
 
 
@@ -356,13 +343,11 @@ class ReplaySession:
         path = self.flight_path
 
         def work() -> None:
-            from safeland.recording.reader import open_flight
-
             try:
-                flight = open_flight(path, config=cfg)
-                out = run_flight(
-                    flight.frames(), cfg, start_ns=None, progress=False, cancel=self._cancel
-                )
+                with open_flight(path, config=cfg) as flight:
+                    out = run_flight(
+                        flight, cfg, start_ns=None, progress=False, cancel=self._cancel
+                    )
             except SafelandError as err:
                 self.rerun_status = f"re-run failed: {err}"
                 self._dirty = True
@@ -640,13 +625,8 @@ def load_flight(
     Raises:
         RecordingError: not a recording, no camera or pose (one line).
     """
-    from safeland.recording.reader import open_flight
-
-    flight = open_flight(path, config=config)
-    total = flight.camera_count or None
-    frames = run_flight(
-        flight.frames(), config, start_ns=flight.start_ns, total=total, progress=progress
-    )
+    with open_flight(path, config=config) as flight:
+        frames = run_flight(flight, config, start_ns=flight.start_ns, progress=progress)
     if not frames:
         raise SafelandError(f"{path}: no usable frames (skipped: {dict(flight.skipped)})")
     return frames

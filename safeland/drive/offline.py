@@ -1,8 +1,13 @@
-"""`safeland process`: run the pipeline headless on a recorded flight, summarise, re-record.
+"""The offline loop: a recorded flight through the pipeline, for `safeland process` and the replay.
 
-On a recording the behaviour tree decides but commands nothing (nothing executes its commands).
-Where the recording holds our own earlier `/safeland/state`, each new decision is compared with the
-recorded one at the same stamp (phase, selected spot within one map cell).
+`OfflineLoop` is the one loop both use: it reads the flight's frames a few ahead in a thread (and
+segments them there, for `process`), ticks the tree on every recorded pose between two frames, steps
+the pipeline on each frame and yields an `OfflineStep`, at the consumer's own pace.
+
+`process_flight` (`safeland process`) summarises the run and re-records it. On a recording the
+behaviour tree decides but commands nothing (nothing executes its commands). Where the recording
+holds our own earlier `/safeland/state`, each new decision is compared with the recorded one at the
+same stamp (phase, selected spot within one map cell).
 """
 
 from __future__ import annotations
@@ -12,67 +17,87 @@ import queue
 import sys
 import threading
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from safeland.behavior.tree import LandingTree
 from safeland.core.config import SafelandConfig
-from safeland.core.decision import Decision
+from safeland.core.decision import Decision, Event
 from safeland.core.errors import RecordingError, SegmentationError
-from safeland.core.pipeline import Behavior, Frame, LandingPipeline
+from safeland.core.events import (
+    INTERVENTION_KINDS,
+    DecisionScorer,
+    Intrusion,
+    intrusion_json,
+    is_intervention,
+)
+from safeland.core.pipeline import Frame, LandingPipeline
 from safeland.core.segmenter import Segmenter
+from safeland.drive.assembly import (
+    IMAGE_BACKENDS,
+    TRUTH_BACKENDS,
+    build_pipeline,
+    resolve_segmenter,
+)
 from safeland.recording.reader import Flight, open_flight
 from safeland.recording.sources import RawMessage
-from safeland.segmentation.factory import make_segmenter
-from safeland.segmentation.truth import TruthSegmenter
 
 __all__ = [
     "INTERVENTION_KINDS",
     "SEGMENTER_MODES",
+    "OfflineLoop",
+    "OfflineStep",
     "ProcessTimings",
-    "make_behavior",
     "process_flight",
+    "recording_pipeline",
 ]
 
+#: `safeland process --segmenter` choices (the assembly's rules pick the backend)
 SEGMENTER_MODES = ("auto", "truth", "model", "recorded")
-#: event kinds that count as safety interventions in the summary
-INTERVENTION_KINDS = ("pause", "abort", "reroute", "hold", "failsafe", "watchdog", "operator")
+#: event kinds the summary lists apart from the interventions (watchdog, operator, link holds)
+OTHER_EVENT_KINDS = ("watchdog", "operator", "hold", "failsafe")
 
 
-def make_behavior(config: SafelandConfig) -> Behavior:
-    """The landing tree for `config`."""
-    return LandingTree(config)
+def recording_pipeline(
+    flight: Flight,
+    config: SafelandConfig,
+    segmenter: str | Segmenter | None = "auto",
+    *,
+    log: Callable[[str], None] | None = None,
+) -> tuple[str, LandingPipeline]:
+    """(resolved segmenter, pipeline) for a recorded flight, by the assembly's rules.
 
+    `segmenter`: "auto" (truth when the recording has `/sim/semantic`, else the model), a backend
+    name, "recorded" (the recording's own `/safeland/segmentation`), None (the configured backend)
+    or a `Segmenter`.
 
-def _make_segmenter(
-    mode: str, flight: Flight, config: SafelandConfig
-) -> tuple[str, Segmenter | None]:
-    """(resolved mode, segmenter); `recorded` needs none (frames carry the recorded softmax)."""
-    if mode not in SEGMENTER_MODES:
-        raise SegmentationError(f"--segmenter: one of {', '.join(SEGMENTER_MODES)}, got {mode!r}")
-    if mode == "auto":
-        mode = "truth" if "truth" in flight.roles else "model"
-    if mode == "truth":
-        if "truth" not in flight.roles:
-            raise RecordingError(
-                f"{flight.path}: no truth segmentation topic (/sim/semantic); "
-                "use --segmenter model or recorded"
+    Raises:
+        SegmentationError: a segmenter this recording cannot feed (one line, with its path).
+    """
+    truth, recorded = "truth" in flight.roles, "segmentation" in flight.roles
+    try:
+        if segmenter is None or isinstance(segmenter, str):
+            segmenter = resolve_segmenter(
+                segmenter,
+                config,
+                source="recording",
+                has_truth=truth,
+                has_recorded=recorded,
+                log=log,
             )
-        return mode, TruthSegmenter(downsample=4)
-    if mode == "recorded":
-        if "segmentation" not in flight.roles:
-            raise RecordingError(
-                f"{flight.path}: no recorded segmentation (/safeland/segmentation) to reuse"
-            )
-        return mode, None
-    seg_cfg = config.segmentation
-    return mode, make_segmenter(
-        type(seg_cfg)(backend="model", model_path=seg_cfg.model_path, threads=seg_cfg.threads)
-    )
+        pipe = build_pipeline(
+            config,
+            source="recording",
+            segmenter=segmenter,
+            has_truth=truth,
+            has_recorded=recorded,
+        )
+    except SegmentationError as err:
+        raise SegmentationError(f"{flight.path}: {err}") from err
+    return (segmenter if isinstance(segmenter, str) else segmenter.name), pipe
 
 
 @dataclass
@@ -184,6 +209,149 @@ class _Prefetch:
         self._thread.join(timeout=10)
 
 
+@dataclass(frozen=True, slots=True)
+class OfflineStep:
+    """One camera frame of a recorded flight through the pipeline.
+
+    Attributes:
+        frame: the frame (with its precomputed softmax when the loop segmented it ahead).
+        decision: the pipeline's decision on it.
+        telemetry: the tree's decisions on the recorded poses since the previous frame.
+    """
+
+    frame: Frame
+    decision: Decision
+    telemetry: tuple[Decision, ...] = ()
+
+    @property
+    def events(self) -> tuple[Event, ...]:
+        """Every event of this step, telemetry ticks first, in time order."""
+        if not self.telemetry:
+            return self.decision.events
+        out: list[Event] = []
+        for d in self.telemetry:
+            out.extend(d.events)
+        out.extend(self.decision.events)
+        return tuple(out)
+
+
+class OfflineLoop:
+    """The one offline loop (`process` and the replay): iterate it for one `OfflineStep` a frame.
+
+    Frames are read (and, with `prefetch_segmentation`, segmented) a few ahead in a thread; before
+    each frame the tree is ticked on every recorded pose since the previous one
+    (`LandingPipeline.tick`), then the frame is stepped. Use it as a context manager, or `close()`
+    it, so the reader thread stops when the consumer stops early.
+
+    Args:
+        flight: the open recording.
+        pipeline: from `recording_pipeline` (or `safeland.drive.assembly.build_pipeline`).
+        mode: the resolved segmenter ("recorded" reads the recording's own segmentation); the
+            frames carry what it needs (images, truth), and frames without it are skipped.
+        images / truth: also decode images / attach truth the segmenter does not need (the page).
+        on_message: every raw message of the recording, in storage order (re-recording).
+        prefetch_segmentation: segment in the reader thread (timed in `segment_s`, not in the
+            pipeline's `segment` stage).
+        progress: a progress bar on stderr, labelled `desc`.
+        cancel: stops the loop before the next frame once set.
+    """
+
+    def __init__(
+        self,
+        flight: Flight,
+        pipeline: LandingPipeline,
+        *,
+        mode: str,
+        images: bool = False,
+        truth: bool = False,
+        on_message: Callable[[RawMessage], None] | None = None,
+        prefetch_segmentation: bool = True,
+        progress: bool = False,
+        desc: str = "process",
+        cancel: threading.Event | None = None,
+    ) -> None:
+        self.flight = flight
+        self.pipeline = pipeline
+        self.cancel = cancel
+        self.progress = progress
+        self.desc = desc
+        #: wall seconds in the pipeline (telemetry ticks and frame steps)
+        self.pipeline_s = 0.0
+        #: the frames' stage timings summed, milliseconds
+        self.stages_ms: dict[str, float] = {}
+        self.frames = 0
+        self.telemetry_ticks = 0
+        need_truth = mode in TRUTH_BACKENDS
+        frames = flight.frames(
+            images=images or mode in IMAGE_BACKENDS,
+            truth=truth or need_truth,
+            segmentation=(mode == "recorded"),
+            require=("truth",) if need_truth else ("segmentation",) if mode == "recorded" else (),
+            on_message=on_message,
+        )
+        seg = pipeline.segmenter if prefetch_segmentation and mode != "recorded" else None
+        self._prefetch = _Prefetch(frames, seg)
+
+    @property
+    def segment_s(self) -> float:
+        """Wall seconds of segmentation run ahead in the reader thread."""
+        return self._prefetch.segment_s
+
+    def __iter__(self) -> Iterator[OfflineStep]:
+        from tqdm import tqdm
+
+        flight, pipe = self.flight, self.pipeline
+        pose_t = flight.pose_track.stamps_ns
+        prev_stamp: int | None = None
+        with tqdm(
+            total=flight.camera_count,
+            unit="frame",
+            desc=self.desc,
+            disable=not self.progress,
+            file=sys.stderr,
+            leave=False,
+        ) as bar:
+            for frame in self._prefetch:
+                if self.cancel is not None and self.cancel.is_set():
+                    return
+                t0 = time.perf_counter()
+                telemetry: list[Decision] = []
+                # telemetry ticks: every pose between the previous frame and this one
+                if prev_stamp is not None:
+                    lo = int(np.searchsorted(pose_t, prev_stamp, side="right"))
+                    hi = int(np.searchsorted(pose_t, frame.stamp_ns, side="left"))
+                    for stamp in pose_t[lo:hi].tolist():
+                        pose = flight.pose_track.at(stamp)
+                        telemetry.append(pipe.tick(stamp, pose, flight.agl_at(stamp)))
+                prev_stamp = frame.stamp_ns
+                d = pipe.step(frame)
+                self.pipeline_s += time.perf_counter() - t0
+                for k, v in d.timings_ms.items():
+                    self.stages_ms[k] = self.stages_ms.get(k, 0.0) + v
+                self.frames += 1
+                self.telemetry_ticks += len(telemetry)
+                bar.update(1)
+                yield OfflineStep(frame, d, tuple(telemetry))
+
+    def close(self) -> None:
+        """Stop the reader thread."""
+        self._prefetch.close()
+
+    def __enter__(self) -> OfflineLoop:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _intrusion_row(flight: Flight, it: Intrusion) -> dict[str, Any]:
+    """A truth intrusion (`safeland.core.events`) on the flight's own time axis."""
+    row = intrusion_json(it)
+    row["t_s"] = round(flight.t_s(int(round(it.t_enter_s * 1e9))), 3)
+    row["person"] = it.person
+    return row
+
+
 def process_flight(
     path: str | Path,
     *,
@@ -198,24 +366,27 @@ def process_flight(
 
     Returns:
         The summary: frames, frames_skipped, duration_s, wall_s, realtime_factor, phases,
-        selected_spots, interventions (the issue's `--json` keys), plus `comparison` (with the
+        selected_spots, interventions (the issue's `--json` keys: pause, abort, reroute of
+        `safeland.core.events`, each with its `source` and whether it is `counted`), plus
+        `other_events` (watchdog, operator, link holds), `intrusions` (with truth people: the
+        campaign's rule, each with `latency_s` and `pre_empted`), `comparison` (with the
         recording's own earlier decisions, or None) and `diagnostics` (skip reasons, dropped
         inputs, stage timings, roles, segmenter, behaviour).
 
     Raises:
         RecordingError / SegmentationError: a recording or segmenter that cannot be used.
     """
-    from tqdm import tqdm
-
     cfg = config or SafelandConfig()
+    if segmenter not in SEGMENTER_MODES:
+        raise SegmentationError(
+            f"--segmenter: one of {', '.join(SEGMENTER_MODES)}, got {segmenter!r}"
+        )
     if out is not None and Path(out).resolve() == Path(path).resolve():
         raise RecordingError(f"--out {out}: would overwrite the flight being read")
     wall0 = time.perf_counter()
     flight = open_flight(path, topics, config=cfg)
     with flight:
-        mode, seg = _make_segmenter(segmenter, flight, cfg)
-        behavior = make_behavior(cfg)
-        pipe = LandingPipeline(cfg, segmenter=seg, behavior=behavior)
+        mode, pipe = recording_pipeline(flight, cfg, segmenter)
         rec = None
         copier = None
         if out is not None:
@@ -234,6 +405,8 @@ def process_flight(
         phases: list[dict[str, Any]] = []
         spots: list[dict[str, Any]] = []
         interventions: list[dict[str, Any]] = []
+        other_events: list[dict[str, Any]] = []
+        scorer = DecisionScorer(r_safe_m=cfg.spots.r_safe_m)
         recorded = {int(s["stamp_ns"]): s for s in flight.recorded_states if "stamp_ns" in s}
         cmp: dict[str, Any] = {
             "states_compared": 0,
@@ -242,29 +415,6 @@ def process_flight(
             "first": [],
         }
         tol = cfg.map.cell_m
-        n = 0
-        telemetry = 0
-        frames = flight.frames(
-            images=(mode == "model"),
-            truth=(mode == "truth"),
-            segmentation=(mode == "recorded"),
-            require=("truth",)
-            if mode == "truth"
-            else ("segmentation",)
-            if mode == "recorded"
-            else (),
-            on_message=copier,
-        )
-        prefetch = _Prefetch(frames, seg if prefetch_segmentation else None)
-        frames = iter(prefetch)
-        bar = tqdm(
-            total=flight.camera_count,
-            unit="frame",
-            desc="process",
-            disable=not progress,
-            file=sys.stderr,
-            leave=False,
-        )
         state: dict[str, Any] = {"last_phase": None, "last_spot": None}
 
         def account(d: Decision) -> None:
@@ -278,14 +428,15 @@ def process_flight(
                 spots.append({"t_s": t_s, **sel})
             state["last_spot"] = sel
             for ev in d.events:
-                if ev.kind in INTERVENTION_KINDS:
-                    interventions.append(
-                        {
-                            "t_s": round(flight.t_s(ev.stamp_ns), 3),
-                            "kind": ev.kind,
-                            "reason": ev.reason,
-                        }
-                    )
+                if ev.kind in INTERVENTION_KINDS or ev.kind in OTHER_EVENT_KINDS:
+                    row = {"t_s": round(flight.t_s(ev.stamp_ns), 3), "kind": ev.kind}
+                    row["reason"] = ev.reason
+                    if ev.kind not in INTERVENTION_KINDS:
+                        other_events.append(row)
+                        continue
+                    row["source"] = str(ev.data.get("source", "pipeline"))
+                    row["counted"] = is_intervention(ev.kind, ev.data)
+                    interventions.append(row)
             old = recorded.get(int(d.stamp_ns))
             if old is None:
                 return
@@ -305,48 +456,52 @@ def process_flight(
                     }
                 )
 
-        pose_t = flight.pose_track.stamps_ns
-        prev_stamp: int | None = None
+        loop = OfflineLoop(
+            flight,
+            pipe,
+            mode=mode,
+            on_message=copier,
+            prefetch_segmentation=prefetch_segmentation,
+            progress=progress,
+            desc="process",
+        )
         try:
-            for frame in frames:
-                t0 = time.perf_counter()
-                # telemetry ticks: every pose between the previous frame and this one
-                if prev_stamp is not None:
-                    lo = int(np.searchsorted(pose_t, prev_stamp, side="right"))
-                    hi = int(np.searchsorted(pose_t, frame.stamp_ns, side="left"))
-                    for stamp in pose_t[lo:hi].tolist():
-                        td = pipe.tick(stamp, flight.pose_track.at(stamp), flight.agl_at(stamp))
-                        telemetry += 1
-                        account(td)
-                        if rec is not None:
-                            rec.write_telemetry_decision(td)
-                prev_stamp = frame.stamp_ns
-                d: Decision = pipe.step(frame)
-                t1 = time.perf_counter()
-                tm.pipeline_s += t1 - t0
-                for k, v in d.timings_ms.items():
-                    tm.stages_ms[k] = tm.stages_ms.get(k, 0.0) + v
+            for st in loop:
+                for td in st.telemetry:
+                    account(td)
+                    if rec is not None:
+                        rec.write_telemetry_decision(td)
                 if rec is not None:
-                    rec.write_decision(d)
+                    t1 = time.perf_counter()
+                    rec.write_decision(st.decision)
                     tm.write_s += time.perf_counter() - t1
-                n += 1
-                bar.update(1)
-                account(d)
+                account(st.decision)
+                fr = st.frame
+                scorer.step(
+                    st.decision,
+                    fr.people_xy_m,
+                    telemetry=st.telemetry,
+                    camera=fr.camera,
+                    T_world_cam=fr.T_world_cam,
+                    agl_m=float(fr.agl_m),
+                )
         finally:
-            prefetch.close()
-            bar.close()
+            loop.close()
             if rec is not None:
                 t1 = time.perf_counter()
                 rec.close()
                 tm.write_s += time.perf_counter() - t1
+        tm.pipeline_s = loop.pipeline_s
+        tm.stages_ms = loop.stages_ms
         tm.decode_s = flight.decode_s
-        tm.prefetch_segment_s = prefetch.segment_s
+        tm.prefetch_segment_s = loop.segment_s
         if copier is not None:
             tm.write_s += copier.seconds
         wall = time.perf_counter() - wall0
         duration = flight.duration_s
+        scorer.finish(flight.end_ns)
         return {
-            "frames": n,
+            "frames": loop.frames,
             "frames_skipped": int(sum(flight.skipped.values())),
             "duration_s": round(duration, 3),
             "wall_s": round(wall, 3),
@@ -354,6 +509,8 @@ def process_flight(
             "phases": phases,
             "selected_spots": spots,
             "interventions": interventions,
+            "other_events": other_events,
+            "intrusions": [_intrusion_row(flight, it) for it in scorer.intrusions],
             "comparison": cmp if recorded else None,
             "diagnostics": {
                 "skipped_by_reason": dict(flight.skipped),
@@ -363,7 +520,7 @@ def process_flight(
                 "segmenter": mode,
                 "behavior": type(pipe.behavior).__name__,
                 "bytes": flight.bytes_total,
-                "telemetry_ticks": telemetry,
+                "telemetry_ticks": loop.telemetry_ticks,
                 "copied_messages": copier.copied if copier else 0,
                 "not_copied_messages": copier.not_copied if copier else 0,
             },
