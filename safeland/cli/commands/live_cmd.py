@@ -61,19 +61,6 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.set_defaults(func=run)
 
 
-def _segmenter(cfg: Any, has_truth: bool, log: Any) -> Any:
-    from safeland.core.config import SegmentationConfig
-    from safeland.segmentation.factory import make_segmenter
-
-    seg_cfg = cfg.segmentation
-    if not has_truth and seg_cfg.backend in ("truth", "noisy"):
-        log(f"segmentation.backend {seg_cfg.backend!r} needs simulator truth; using the model")
-        seg_cfg = SegmentationConfig(
-            backend="model", model_path=seg_cfg.model_path, threads=seg_cfg.threads
-        )
-    return make_segmenter(seg_cfg)
-
-
 def _warm_up(cfg: Any) -> None:
     """One throwaway frame through a pipeline, so the map kernels are compiled before the
     first live frame (the first fuse otherwise stalls the loop for a second)."""
@@ -103,11 +90,10 @@ def _warm_up(cfg: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Connect, run the live loop, clean up, report."""
-    from safeland.behavior.tree import LandingTree
     from safeland.camera.source import open_camera
     from safeland.core.config import load_config
     from safeland.core.errors import InvalidInputError
-    from safeland.core.pipeline import LandingPipeline
+    from safeland.drive.assembly import build_pipeline
     from safeland.drive.live import LiveLoop, run_headless
     from safeland.mavlink.link import MavlinkLink
 
@@ -149,9 +135,8 @@ def run(args: argparse.Namespace) -> int:
             f"MAVLink {state.mavlink_version}"
         )
         camera.start()
-        pipeline = LandingPipeline(
-            cfg, segmenter=_segmenter(cfg, camera.has_truth, log), behavior=LandingTree(cfg)
-        )
+        # the configured segmenter; a truth-based one needs a camera with truth (sim:)
+        pipeline = build_pipeline(cfg, source="live", has_truth=camera.has_truth, log=log)
         if args.record:
             from safeland.recording.recorder import Recorder
 
