@@ -8,11 +8,14 @@ import webbrowser
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Protocol
 
 from safeland.core.config import SafelandConfig
 from safeland.core.errors import ConfigError
+from safeland.core.segmenter import Segmenter
+from safeland.drive.assembly import TRUTH_BACKENDS, build_segmenter
 from safeland.segmentation.backends import shipped_model_dir
+from safeland.sim.trial import ClosedLoop
 from safeland.sim.world import SCENES
 from webui.app import GroundStation, check_bind_host
 from webui.gate import OperatorGate, generate_pin
@@ -40,19 +43,22 @@ def demo_choices() -> dict[str, tuple[str, ...]]:
 def loop_factory(
     config: SafelandConfig, *, perception_hz: float = 10.0
 ) -> Callable[[DemoSettings], Loop]:
-    """Builds the simulator's closed loop (`safeland.sim.trial.ClosedLoop`) for a demo landing."""
-    from safeland.sim.trial import ClosedLoop
+    """Builds the simulator's closed loop (`safeland.sim.trial.ClosedLoop`) for a demo landing.
 
-    models: dict[str, Any] = {}
+    The loop assembles its pipeline (`safeland.drive.assembly.build_pipeline`); the model is
+    built by the same assembly once, on its first use, and shared by later landings.
+    """
+    models: dict[str, Segmenter] = {}
 
-    def segmenter(name: str) -> Any:
-        if name != "model":
-            return name  # "truth" | "noisy": the simulator builds them (seeded per landing)
-        if "model" not in models:  # load the shipped model once, on its first use
-            from safeland.segmentation import make_segmenter
-
-            models["model"] = make_segmenter(replace(config.segmentation, backend="model"))
-        return models["model"]
+    def segmenter(name: str) -> str | Segmenter:
+        if name in TRUTH_BACKENDS:
+            return name  # "truth" | "noisy": built per landing (the noisy one seeded by it)
+        if name not in models:  # load a model once, on its first use
+            seg = build_segmenter(config, name, source="sim")
+            if seg is None:
+                raise ConfigError(f"--segmenter: {name!r} is not a segmenter the demo can run")
+            models[name] = seg
+        return models[name]
 
     def make(s: DemoSettings) -> Loop:
         return ClosedLoop(
