@@ -93,7 +93,7 @@ def test_campaign_report_page(
             "time_to_land_s": 40.0 + 2.5 * (k % 7),
             "latencies_s": [0.2 + 0.05 * (k % 9)] * (1 + k % 2),
             "interventions": [],
-            "false_positive_interventions": k % 3 == 0,
+            "false_positive_interventions": int(k % 3 == 0),
             "timings_ms": {"total": 30.0 + k % 5},
         }
         for k in range(40)

@@ -5,8 +5,12 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import TYPE_CHECKING
 
 from safeland.core.errors import SafelandError
+
+if TYPE_CHECKING:
+    from safeland.analysis.results import CampaignAggregate, TrialRecord
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -51,6 +55,29 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.set_defaults(func=run)
 
 
+def summary_text(a: CampaignAggregate) -> str:
+    """The campaign's summary: both success rates, the counts, then late intrusions and
+    false-positive interventions by seed."""
+    from safeland.analysis.campaign import flagged_text
+
+    lat = a.response_latency_s
+    n_pre = a.response_latency_s.n - a.response_latency_entered_s.n
+    load = "?" if a.run.load_avg_1m is None else a.run.load_avg_1m
+    return (
+        f"trials: {a.trials}  success: {a.successes}/{a.trials} ({a.success_rate:.1%})  "
+        f"strict: {a.successes_strict}/{a.trials} ({a.success_rate_strict:.1%})  "
+        f"unsafe landings: {a.unsafe_landings}  false negatives: {a.false_negatives}  "
+        f"false-positive interventions: {a.false_positive_interventions}  "
+        f"guard-ring interventions: {a.guard_interventions}  "
+        f"late intrusions: {a.late_intrusions}  timeouts: {a.timeouts}\n"
+        f"response latency: n={lat.n} ({n_pre} pre-empted at 0) p50={lat.p50} p95={lat.p95} "
+        f"max={lat.max} s  time to land p50={a.time_to_land_s[0]} p95={a.time_to_land_s[1]} s  "
+        f"wall: {a.run.wall_s or 0.0:.1f} s ({a.run.workers} workers, load {load})\n"
+        f"late intrusions: {flagged_text(a.late_intrusion_trials)}\n"
+        f"false-positive interventions: {flagged_text(a.false_positive_trials)}\n"
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     """Plan, run, aggregate, write."""
     from safeland.cli.commands.sim_cmd import _writable, write_json
@@ -84,8 +111,8 @@ def run(args: argparse.Namespace) -> int:
     except OSError as err:
         raise SafelandError(f"{partial}: cannot write ({err.strerror or err})") from err
 
-    def on_result(result: dict) -> None:  # type: ignore[type-arg]
-        log.write(json.dumps(result) + "\n")
+    def on_result(record: TrialRecord) -> None:
+        log.write(json.dumps(record.to_json()) + "\n")
         log.flush()
 
     with log:
@@ -98,22 +125,10 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
             on_result=on_result,
         )
-    write_json(out, res)
+    write_json(out, res.to_json())
     partial.unlink(missing_ok=True)
-    a = res["aggregate"]
-    lat = a["response_latency_s"]
-    sys.stdout.write(
-        f"trials: {a['trials']}  success: {a['successes']}/{a['trials']} "
-        f"({a['success_rate']:.1%})  unsafe landings: {a['unsafe_landings']}  "
-        f"false negatives: {a['false_negatives']}  "
-        f"false-positive interventions: {a['false_positive_interventions']}  "
-        f"guard-ring interventions: {a['interventions_by_cause'].get('guard', 0)}  "
-        f"late intrusions: {a['late_intrusions']}  timeouts: {a['outcomes'].get('timeout', 0)}\n"
-        f"response latency: n={lat['n']} p50={lat['p50']} p95={lat['p95']} max={lat['max']} s  "
-        f"time to land p50={a['time_to_land_s']['p50']} p95={a['time_to_land_s']['p95']} s  "
-        f"wall: {a['wall_s']:.1f} s ({a['workers']} workers, load {a.get('load_avg_1m', '?')})\n"
-        f"wrote {out}\n"
-    )
-    if a["errors"]:
-        raise SafelandError(f"campaign: {a['errors']} trial(s) raised; see 'error' in {out}")
+    a = res.aggregate
+    sys.stdout.write(summary_text(a) + f"wrote {out}\n")
+    if a.errors:
+        raise SafelandError(f"campaign: {a.errors} trial(s) raised; see 'error' in {out}")
     return 0

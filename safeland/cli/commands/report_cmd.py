@@ -73,9 +73,11 @@ def run(args: argparse.Namespace) -> int:
         c = campaign_metrics(load_results(src))
         _write(out, campaign_report_html(src.name, c))
         figures = c.to_json()
+        a = c.aggregate
         line = (
-            f"campaign: {c.successes}/{c.trials} landed, {len(c.latencies_s)} latencies, "
-            f"{c.false_positive_interventions} false-positive interventions"
+            f"campaign: {a.successes}/{a.trials} landed ({a.successes_strict}/{a.trials} strict), "
+            f"{a.response_latency_s.n} latencies, {a.late_intrusions} late intrusion(s), "
+            f"{a.false_positive_interventions} false-positive interventions"
         )
     else:
         from safeland.analysis.flight_report import flight_report_html

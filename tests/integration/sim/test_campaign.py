@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from safeland.analysis.results import CampaignResults, TrialRecord
 from safeland.core.config import SafelandConfig
 from safeland.sim.campaign import plan_trials, run_campaign
 
@@ -26,20 +27,22 @@ def _strip(trial: dict) -> dict:
 def test_campaign_of_ten_trials_is_safe() -> None:
     specs = plan_trials(10, seed=1, people=(1, 10), altitude_m=20.0)
     res = run_campaign(specs, FAST, workers=2, progress=False)
-    agg = res["aggregate"]
-    assert agg["trials"] == 10 and len(res["trials"]) == 10
-    assert agg["errors"] == 0
-    assert agg["unsafe_landings"] == 0
-    assert agg["false_negatives"] == 0
-    assert agg["success_rate"] >= 0.9
-    assert {t["scene"] for t in res["trials"]} == {"industrial", "urban", "rural"}
+    agg = res.aggregate
+    assert agg.trials == 10 and len(res.trials) == 10
+    assert agg.errors == 0
+    assert agg.unsafe_landings == 0
+    assert agg.false_negatives == 0
+    assert agg.success_rate >= 0.9
+    assert agg.successes_strict <= agg.successes
+    assert {t.scene for t in res.trials} == {"industrial", "urban", "rural"}
+    assert [t.seed for t in res.trials] == [s.seed for s in specs]  # plan order
     # every trial had an intruder: interventions happened and latencies are bounded by a frame
-    assert agg["interventions"] > 0
-    lat = agg["response_latency_s"]
-    if lat["n"]:
-        assert lat["max"] <= 0.1 + 0.05 + 1e-6
-    for t in res["trials"]:
-        assert set(t) >= {
+    assert agg.interventions > 0
+    lat = agg.response_latency_s
+    if lat.n:
+        assert lat.max is not None and lat.max <= 0.1 + 0.05 + 1e-6
+    for t in res.trials:
+        assert set(t.to_json()) >= {
             "seed",
             "scene",
             "people",
@@ -48,6 +51,19 @@ def test_campaign_of_ten_trials_is_safe() -> None:
             "interventions",
             "latencies_s",
         }
+    # what the campaign writes reads back to the same aggregate (the report's path)
+    back = CampaignResults.from_json(json.loads(json.dumps(res.to_json())))
+    assert back.to_json() == res.to_json()
+
+
+def test_a_trial_that_raises_is_an_error_record() -> None:
+    from safeland.sim.campaign import TrialSpec, run_spec
+
+    rec = TrialRecord.from_json(run_spec(TrialSpec(seed=1, scene="moon", people=1)))
+    assert rec.outcome == "error" and not rec.succeeded and rec.error
+    assert "moon" in rec.error
+    agg = CampaignResults.of([rec]).aggregate
+    assert agg.errors == 1 and agg.successes == 0
 
 
 @pytest.mark.timeout(600)
@@ -60,7 +76,9 @@ def test_ray_executor_gives_the_local_aggregate() -> None:
         remote = run_campaign(specs, FAST, executor="ray", progress=False)
     finally:
         ray.shutdown()
-    assert [_strip(t) for t in remote["trials"]] == [_strip(t) for t in local["trials"]]
+    assert [_strip(t.to_json()) for t in remote.trials] == [
+        _strip(t.to_json()) for t in local.trials
+    ]
     skip = {
         "wall_s",
         "cpu_s",
@@ -71,8 +89,8 @@ def test_ray_executor_gives_the_local_aggregate() -> None:
         "stage_ms_mean",
         "cpu_count",
     }
-    a = {k: v for k, v in local["aggregate"].items() if k not in skip}
-    b = {k: v for k, v in remote["aggregate"].items() if k not in skip}
+    a = {k: v for k, v in local.aggregate.to_json().items() if k not in skip}
+    b = {k: v for k, v in remote.aggregate.to_json().items() if k not in skip}
     assert a == b
 
 
@@ -129,6 +147,23 @@ def test_cli_sim_and_campaign(tmp_path: Path) -> None:
     assert set(agg["time_to_land_s"]) >= {"p50", "p95"}
     assert isinstance(agg["trials"], int) and 0.0 <= agg["success_rate"] <= 1.0
     assert len(res["trials"]) == 2
+    # the decided scoring: both rates, late intrusions and false positives by seed
+    assert 0.0 <= agg["success_rate_strict"] <= agg["success_rate"]
+    assert isinstance(agg["late_intrusion_trials"], list)
+    assert isinstance(agg["false_positive_trials"], list)
+    lines = r.stdout.splitlines()
+    assert f"success: {agg['successes']}/2" in lines[0]
+    assert f"strict: {agg['successes_strict']}/2" in lines[0]
+    assert lines[2].startswith("late intrusions: ")
+    assert lines[3].startswith("false-positive interventions: ")
+    # `safeland report RESULTS.json` gives the figures the campaign wrote (one aggregation)
+    js = tmp_path / "report.json"
+    r = _cli(
+        "report", str(res_path), "--out", str(tmp_path / "r.html"), "--json", str(js), cwd=tmp_path
+    )
+    assert r.returncode == 0, r.stderr
+    figures = json.loads(js.read_text())
+    assert {k: figures[k] for k in agg} == agg
 
 
 @pytest.mark.parametrize(

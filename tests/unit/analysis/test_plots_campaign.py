@@ -117,23 +117,27 @@ def _results(tmp_path: Path) -> Path:
 
 def test_campaign_figures_from_trials(tmp_path: Path) -> None:
     c = campaign_metrics(load_results(_results(tmp_path)))
-    assert (c.trials, c.successes, c.unsafe_landings) == (4, 2, 1)
-    assert c.success_rate == pytest.approx(0.5)
+    a = c.aggregate
+    assert (a.trials, a.successes, a.unsafe_landings) == (4, 2, 1)
+    assert a.success_rate == pytest.approx(0.5) and a.success_rate_strict == pytest.approx(0.5)
     assert sorted(c.latencies_s) == [0.31, 0.52, 0.9, 1.4]
     assert (10, 1.4) in c.latency_people
     assert c.time_to_land_s == [41.0, 55.5]  # successful trials only
-    assert c.false_positive_interventions == 3
-    assert c.guard_interventions == 1  # trial 1's second intervention
-    st = c.latency_stats()
-    assert st["max"] == pytest.approx(1.4) and st["under_1s"] == pytest.approx(0.75)
+    assert a.false_positive_interventions == 3
+    assert a.guard_interventions == 1  # trial 1's second intervention
+    st = a.response_latency_s
+    assert st.max == pytest.approx(1.4) and st.under_1s == pytest.approx(0.75)
     assert c.end_to_end_hz == pytest.approx(40.0)
     d = c.to_json()
     assert d["response_latency_s"]["n"] == 4 and d["outcomes"]["timeout"] == 1
+    assert d["guard_interventions"] == 1 and d["success_rate_strict"] == 0.5
+    assert [(f["seed"], f["count"]) for f in d["false_positive_trials"]] == [(1, 1), (3, 2)]
     html = campaign_report_html("RESULTS.json", c)
     assert "200/200" in html and "95%" in html and "1.3-3.2 Hz" in html
     assert "2/4 (50.0%)" in html
     assert re.search(r"<div class='v'>1</div><div class='k'>guard-ring interventions</div>", html)
     assert re.search(r"<div class='v'>1</div><div class='k'>timeouts</div>", html)
+    assert re.search(r"<div class='v'>0</div><div class='k'>late intrusions</div>", html)
     assert html.count("<svg") >= 4
     assert not re.search(r"(src|href)\s*=\s*['\"]?https?:", html)
 
@@ -154,10 +158,40 @@ def test_preempted_latencies_are_counted_apart(tmp_path: Path) -> None:
     p = tmp_path / "R.json"
     p.write_text(json.dumps({"aggregate": {"stage_ms_mean": {"total": 20.0}}, "trials": [t]}))
     c = campaign_metrics(load_results(p))
-    assert c.preempted == 2
-    assert c.latency_stats()["n"] == 3 and c.latency_stats(entered=True)["max"] == pytest.approx(
-        0.42
-    )
-    assert c.end_to_end_hz == pytest.approx(50.0)  # the aggregate's mean pipeline time wins
+    a = c.aggregate
+    assert a.response_latency_s.n - a.response_latency_entered_s.n == 2
+    assert a.response_latency_s.n == 3 and a.response_latency_entered_s.max == pytest.approx(0.42)
+    # figures come from the trials (25 ms a frame), not from a stored aggregate that disagrees
+    assert c.end_to_end_hz == pytest.approx(40.0)
     html = campaign_report_html("R.json", c)
     assert "2 pre-empted" in html
+
+
+def test_late_intrusions_count_as_landed_and_are_listed(tmp_path: Path) -> None:
+    late = _trial(7, 2, "late_intrusion", [], 44.0, 0)
+    late["late_intrusions"] = 1
+    late["intrusions"] = [
+        {"person": 1, "t_enter_s": 43.9, "phase": "LANDING", "agl_m": 0.2, "late": True}
+    ]
+    p = tmp_path / "R.json"
+    p.write_text(json.dumps({"trials": [_trial(0, 3, "landed", [0.2], 40.0, 1), late]}))
+    c = campaign_metrics(load_results(p))
+    html = campaign_report_html("R.json", c)
+    assert "2/2 (100.0%)" in html and "1/2 (50.0%)" in html  # decided, then strict
+    assert re.search(r"<div class='v'>1/2</div><div class='k'>success, strict</div>", html)
+    late_section = html[html.index("<h2>Late intrusions</h2>") : html.index("<h2>Outcomes</h2>")]
+    assert "<td class='num'>7</td>" in late_section and "43.90" in late_section
+    fp_section = html[html.index("<h2>False-positive") : html.index("<h2>Late intrusions</h2>")]
+    assert "<td class='num'>0</td>" in fp_section  # seed 0 has the false positive
+    d = c.to_json()
+    assert (d["successes"], d["successes_strict"]) == (2, 1)
+    assert d["late_intrusion_trials"] == [
+        {
+            "seed": 7,
+            "scene": "industrial",
+            "people": 2,
+            "outcome": "late_intrusion",
+            "count": 1,
+            "t_s": [43.9],
+        }
+    ]
