@@ -121,7 +121,9 @@ def _flight(log: AutopilotLog) -> tuple[bool, str]:
             sel = (t >= span.t0_s) & (t <= span.t1_s) & np.isfinite(h)
             if sel.sum() >= 2:
                 hh = h[sel]
-                if float(hh.max() - hh[: max(1, hh.size // 20)].min()) >= _FLIGHT_CLIMB_M:
+                climb = float(hh.max() - hh[: max(1, hh.size // 20)].min())
+                # climbed, or armed already in the air (a log that starts mid-flight)
+                if climb >= _FLIGHT_CLIMB_M or float(np.median(hh[:5])) >= _FLIGHT_CLIMB_M:
                     return True, ""
     if log.height_t_s.size == 0 and not log.has_position:
         return False, "armed, but the log has no height or position to show it left the ground"

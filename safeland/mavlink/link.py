@@ -450,6 +450,7 @@ class MavlinkLink:
         self._planner: CommandPlanner | None = None
         self._pending_command: tuple[Command, Any, Any] | None = None
         self._hooks: list[MessageHook] = []
+        self._raw_hooks: list[Callable[[bytes, int], None]] = []
         self._sent_setpoints = 0
         self.error: BaseException | None = None
 
@@ -525,6 +526,11 @@ class MavlinkLink:
         does not consume (called from the reader thread with the link's lock held: must not
         block). Plug-ins decode their own messages this way (the simulator's truth)."""
         self._hooks.append(hook)
+
+    def add_raw_hook(self, hook: Callable[[bytes, int], None]) -> None:
+        """Also hand `hook(frame_bytes, stamp_ns)` every frame received, as received (bad ones
+        too), from the reader thread before it is handled: the station's tlog. Must not block."""
+        self._raw_hooks.append(hook)
 
     def add_listener(self, callback: Callable[[], None]) -> None:
         """Call `callback()` (from the reader thread; must not block) on every new valid pose."""
@@ -639,6 +645,8 @@ class MavlinkLink:
                 continue
             now = self._clock()
             stamp_ns = time.time_ns()
+            for raw in self._raw_hooks:
+                raw(bytes(msg.get_msgbuf() or b""), stamp_ns)
             notify = False
             with self._lock:
                 notify = self._handle(msg, now, stamp_ns)

@@ -13,7 +13,12 @@ severity; bad CRCs counted and skipped. t_s = 0 is the first record's timestamp.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import struct
+import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +26,7 @@ from safeland.core.errors import RecordingError
 from safeland.recording.autopilot_log import SEVERITY_NAMES, AutopilotLog, LogBuilder
 from safeland.recording.ned import quat_enu_flu_from_euler_ned, quat_enu_flu_from_ned_frd
 
-__all__ = ["TELEMETRY_TYPES", "open_tlog", "read_tlog"]
+__all__ = ["TELEMETRY_TYPES", "TlogWriter", "open_tlog", "read_tlog"]
 
 #: what the live station counts as telemetry (the same set as `safeland.mavlink.telemetry`)
 TELEMETRY_TYPES = frozenset(
@@ -42,6 +47,66 @@ _ARMED_FLAG = 128
 _SENSOR_ROTATION_PITCH_270 = 25  # down-facing
 _LANDED = {1: "on_ground", 2: "in_air", 3: "takeoff", 4: "landing"}
 _MAV_STATE = {5: "CRITICAL", 6: "EMERGENCY"}
+
+
+class TlogWriter:
+    """Writes received MAVLink frames as a tlog (QGroundControl's format: 8-byte big-endian UNIX
+    microseconds before each frame), flushed to the OS every `flush_s` or `flush_bytes`, so a
+    crash loses at most the last chunk. `write(frame, stamp_ns)` is a `MavlinkLink` raw hook.
+
+    Raises:
+        RecordingError: the file cannot be created.
+    """
+
+    def __init__(
+        self, path: str | Path, *, flush_s: float = 0.5, flush_bytes: int = 64 * 1024
+    ) -> None:
+        self.path = Path(path)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._f = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        except OSError as err:
+            raise RecordingError(f"{self.path}: cannot write ({err.strerror or err})") from err
+        self._lock = threading.Lock()
+        self._pending = 0
+        self._last_flush = time.monotonic()
+        self._flush_s = flush_s
+        self._flush_bytes = flush_bytes
+        self.frames = 0
+        self.closed = False
+
+    def write(self, frame: bytes, stamp_ns: int) -> None:
+        """One frame with its receive time (UNIX ns)."""
+        if not frame:
+            return
+        with self._lock:
+            if self.closed:
+                return
+            self._f.write(struct.pack(">Q", stamp_ns // 1000) + frame)
+            self.frames += 1
+            self._pending += 8 + len(frame)
+            now = time.monotonic()
+            if self._pending >= self._flush_bytes or now - self._last_flush >= self._flush_s:
+                self._f.flush()
+                self._pending = 0
+                self._last_flush = now
+
+    def close(self) -> None:
+        """Flush, fsync and close (idempotent)."""
+        with self._lock:
+            if self.closed:
+                return
+            self.closed = True
+            self._f.flush()
+            with contextlib.suppress(OSError):
+                os.fsync(self._f.fileno())
+            self._f.close()
+
+    def __enter__(self) -> TlogWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def open_tlog(path: str | Path) -> Any:
