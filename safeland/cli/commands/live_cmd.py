@@ -61,6 +61,19 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.set_defaults(func=run)
 
 
+def _segmenter(cfg: Any, has_truth: bool, log: Any) -> Any:
+    from safeland.core.config import SegmentationConfig
+    from safeland.segmentation.factory import make_segmenter
+
+    seg_cfg = cfg.segmentation
+    if not has_truth and seg_cfg.backend in ("truth", "noisy"):
+        log(f"segmentation.backend {seg_cfg.backend!r} needs simulator truth; using the model")
+        seg_cfg = SegmentationConfig(
+            backend="model", model_path=seg_cfg.model_path, threads=seg_cfg.threads
+        )
+    return make_segmenter(seg_cfg)
+
+
 def _warm_up(cfg: Any) -> None:
     """One throwaway frame through a pipeline, so the map kernels are compiled before the
     first live frame (the first fuse otherwise stalls the loop for a second)."""
@@ -90,10 +103,11 @@ def _warm_up(cfg: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Connect, run the live loop, clean up, report."""
+    from safeland.behavior.tree import LandingTree
     from safeland.camera.source import open_camera
     from safeland.core.config import load_config
     from safeland.core.errors import InvalidInputError
-    from safeland.drive.assembly import build_pipeline
+    from safeland.core.pipeline import LandingPipeline
     from safeland.drive.live import LiveLoop, run_headless
     from safeland.mavlink.link import MavlinkLink
 
@@ -124,6 +138,12 @@ def run(args: argparse.Namespace) -> int:
     link = MavlinkLink(args.mavlink, autopilot=args.autopilot)
     camera = None
     recorder = None
+    tlog = None
+    if args.record:  # the raw MAVLink received, beside the MCAP, as QGroundControl writes it
+        from safeland.recording.tlog import TlogWriter
+
+        tlog = TlogWriter(Path(args.record).with_suffix(".tlog"))
+        link.add_raw_hook(tlog.write)
     try:
         # a bad camera is an error before any vehicle is touched
         if args.camera.startswith("sim:"):
@@ -135,8 +155,9 @@ def run(args: argparse.Namespace) -> int:
             f"MAVLink {state.mavlink_version}"
         )
         camera.start()
-        # the configured segmenter; a truth-based one needs a camera with truth (sim:)
-        pipeline = build_pipeline(cfg, source="live", has_truth=camera.has_truth, log=log)
+        pipeline = LandingPipeline(
+            cfg, segmenter=_segmenter(cfg, camera.has_truth, log), behavior=LandingTree(cfg)
+        )
         if args.record:
             from safeland.recording.recorder import Recorder
 
@@ -176,6 +197,8 @@ def run(args: argparse.Namespace) -> int:
         if camera is not None:
             camera.close()
         link.close()
+        if tlog is not None:
+            tlog.close()
         if recorder is not None:
             recorder.close()
     final = link.state()
