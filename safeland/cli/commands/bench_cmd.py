@@ -14,6 +14,7 @@ BENCHES: dict[str, str] = {
     "mapping": "safeland.bench.mapping:bench_mapping",
     "segmentation": "safeland.bench.segmentation:bench_segmentation",
     "io": "safeland.bench.io:bench_io",
+    "logs": "safeland.bench.logs:bench_logs",
 }
 
 
