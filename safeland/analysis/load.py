@@ -26,6 +26,7 @@ from safeland.analysis.streams import (
 from safeland.core.classes import DYNAMIC_CLASSES
 from safeland.core.config import SafelandConfig
 from safeland.core.errors import RecordingError, SafelandWarning
+from safeland.core.events import people_in_view
 from safeland.core.geometry import pixels_to_ground
 from safeland.core.pipeline import Frame
 
@@ -149,6 +150,9 @@ def load_flight_streams(
                         float(fr.agl_m),
                         people,
                         seg_dynamic_points(fr) if has_seg else None,
+                        None
+                        if people is None
+                        else people_in_view(fr.camera, fr.T_world_cam, people),
                     )
                 )
                 if bar is not None:

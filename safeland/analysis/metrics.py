@@ -1,31 +1,29 @@
 """Flight metrics over decoded streams: intrusions and response latency, false positives and
 negatives, outcome, rates, stage timings (DESIGN step 7). Pure functions, no I/O.
 
-Definitions (times are recording stamps; `r` = r_safe):
+Intrusions, interventions, pre-emption, late intrusions and the latency arithmetic are those of
+`safeland.core.events` (the campaign, the page and `process` score with the same code):
 
-- *Intrusion* (with truth `/sim/people`): a person whose centre comes within `r + person_radius`
-  (default 0, as the simulator's truth monitor counts it) of the selected spot while the tree
-  guards the zone (phase APPROACH, DESCEND or PAUSED before the frame arrives). The entry time is
-  interpolated between the last frame outside and the first inside. It ends when the zone is clear
-  again, the spot changes or guarding stops. Without truth, an intrusion is a run of frames whose
-  recorded segmentation puts a dynamic-class pixel inside the zone (or, without a segmentation
-  topic, map grids with dynamic cells there). People in the zone after the commit (LANDING) are
-  *late intrusions*, listed apart: the tree makes no more decisions then, by design.
-- *Intervention*: a pause or abort raised by the pipeline (`source` not "operator"; the tree's
-  "reroute" is the new selection after an abort, not an intervention of its own).
-- *Response*: the first intervention from `pre_s` before the entry to `post_s` after the
-  intrusion ends. `latency = detection_delay + processing_delay`, where the detection delay runs
-  from the entry to the first frame whose segmentation shows the obstacle in the zone (falling
-  back on the first map grid, else the response frame) and the processing delay from that frame's
-  stamp to the intervention's stamp plus the intervention tick's compute time
-  (`timings_ms.total`). Without truth the detection delay is unknown (None) and
-  `latency = processing_delay`.
-- *False negative*: an intrusion with no response (one that began while the descent was already
-  paused is "covered", not missed).
+- *Intrusion* (with truth `/sim/people`): a person's centre within r_safe of the selected spot
+  while the tree flies to or over it (APPROACH, DESCEND, PAUSED, LANDING, LANDED before the frame
+  arrives), entry interpolated between frames; answered by the first pause or abort (`source`
+  not "operator") after it; pre-empted (latency 0) when an abort left the zone before a person
+  closing in entered it; late (listed apart) after the commit. Without truth, an intrusion is a
+  run of frames whose recorded segmentation puts a dynamic-class pixel inside the zone (or,
+  without a segmentation topic, map grids with dynamic cells there), answered by an intervention
+  from `pre_s` before it to `post_s` after it (one before it pre-empts it).
+- *Latency* = detection delay (the clock's start, the later of the entry and the first frame
+  with the person in view, to the first frame whose segmentation shows the obstacle in the zone)
+  + processing delay (that frame to the intervention). A simulated flight's clock stands still
+  while the pipeline runs, so it adds no compute time; without truth (a real flight) the
+  detection delay is unknown (None) and the processing delay adds the intervention tick's
+  compute time (`timings_ms.total`).
+- *False negative*: a missed intrusion (no intervention, not covered by a pause in force, not
+  late) with the person in view at least once.
 - *False positive* (needs truth): an obstacle intervention with no person within
-  `r + person_radius + margin` of the spot (kind "intervention"; its duration is how long it
-  delayed the landing: until the vehicle is back in its phase, or further along, at or below the
-  AGL it had), or map grids with dynamic cells in the zone and no real person near that caused no
+  `r + margin` of the spot (kind "intervention"; its duration is how long it delayed the
+  landing: until the vehicle is back in its phase, or further along, at or below the AGL it had),
+  or map grids with dynamic cells in the zone and no real person near that caused no
   intervention (kind "map_person"; its duration is how long the cells stayed). An intervention
   with a real person just outside the zone is "pre-emptive" (justified); one for unsafe ground is
   not judged (the recording holds no ground truth of the terrain).
@@ -34,6 +32,7 @@ Definitions (times are recording stamps; `r` = r_safe):
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -41,13 +40,16 @@ import numpy as np
 import numpy.typing as npt
 
 from safeland.analysis.streams import EventSample, FlightStreams, FrameSample, GridSample
+from safeland.core import events
 from safeland.core.classes import DEFAULT_SAFE_CLASSES
+from safeland.core.events import is_intervention, is_operator
 from safeland.core.spots import check_zone
 
 __all__ = [
     "DESCENDING_PHASES",
     "INTERVENTION_KINDS",
     "MONITORED_PHASES",
+    "ZONE_PHASES",
     "FalseNegative",
     "FalsePositive",
     "FlightMetrics",
@@ -57,8 +59,10 @@ __all__ = [
     "zone_dynamic_cells",
 ]
 
-#: safety interventions (the tree's "reroute" is a new selection after an abort, not one itself)
-INTERVENTION_KINDS: tuple[str, ...] = ("pause", "abort")
+#: the counted safety interventions (`safeland.core.events.COUNTED_KINDS`)
+INTERVENTION_KINDS: tuple[str, ...] = events.COUNTED_KINDS
+#: phases in which the tree flies to or over its selected spot (intrusions can open)
+ZONE_PHASES: tuple[str, ...] = events.ZONE_PHASE_NAMES
 MONITORED_PHASES: tuple[str, ...] = ("APPROACH", "DESCEND", "PAUSED")
 DESCENDING_PHASES: tuple[str, ...] = ("DESCEND", "LANDING", "LANDED")
 _SAME_SPOT_M = 0.5
@@ -85,6 +89,12 @@ class Intrusion:
     detection_delay_s: float | None = None
     processing_delay_s: float | None = None
     compute_ms: float = 0.0
+    #: the intervention came before the entry (latency 0)
+    pre_empted: bool = False
+    #: the truth person's index (None without truth)
+    person: int | None = None
+    #: the tree's phase at the entry ("left": a zone an abort had left)
+    phase: str = ""
 
     def to_json(self) -> dict[str, Any]:
         """The report JSON's intrusion record."""
@@ -94,6 +104,7 @@ class Intrusion:
             "detection_delay_s": _r(self.detection_delay_s),
             "processing_delay_s": _r(self.processing_delay_s),
             "response": self.response,
+            "pre_empted": self.pre_empted,
         }
 
 
@@ -156,7 +167,7 @@ class FalseNegative:
         }
 
 
-@dataclass
+@dataclass(frozen=True, slots=True)
 class FlightMetrics:
     """Everything the flight report shows; `to_json()` is the `--json` file."""
 
@@ -248,74 +259,6 @@ class _Episode:
     min_d: float = math.inf
     phase: str = ""
     first_frame_ns: int = 0
-
-
-def _entry_ns(
-    prev: FrameSample | None, f: FrameSample, spot: tuple[float, float], r_m: float
-) -> int:
-    """When the nearest person crossed r: linear between the previous frame and this one."""
-    if prev is None or prev.people_xy_m is None:
-        return f.stamp_ns
-    d0, d1 = min_distance_m(prev.people_xy_m, spot), min_distance_m(f.people_xy_m, spot)
-    if not (math.isfinite(d0) and d0 > r_m >= d1):
-        return f.stamp_ns
-    a = (d0 - r_m) / (d0 - d1)
-    return int(prev.stamp_ns + a * (f.stamp_ns - prev.stamp_ns))
-
-
-def _late_episodes(s: FlightStreams, r_m: float) -> list[_Episode]:
-    """People within r of the spot after the commit (LANDING): no decisions by design."""
-    eps: list[_Episode] = []
-    cur: _Episode | None = None
-    for f in s.frames:
-        st = s.state_before(f.stamp_ns)
-        spot = st.selected_xy_m if st is not None and st.phase == "LANDING" else None
-        d = min_distance_m(f.people_xy_m, spot) if spot is not None else math.inf
-        if d <= r_m and spot is not None:
-            if cur is None:
-                cur = _Episode(f.stamp_ns, f.stamp_ns, spot, phase="LANDING")
-            cur.end_ns, cur.min_d = f.stamp_ns, min(cur.min_d, d)
-        elif cur is not None:
-            cur.end_ns = f.stamp_ns
-            eps.append(cur)
-            cur = None
-    if cur is not None:
-        eps.append(cur)
-    return eps
-
-
-def _truth_episodes(s: FlightStreams, r_m: float) -> list[_Episode]:
-    eps: list[_Episode] = []
-    cur: _Episode | None = None
-    prev: FrameSample | None = None
-    for f in s.frames:
-        if f.people_xy_m is None:
-            continue
-        spot = _monitored_spot(s, f.stamp_ns)
-        inside = False
-        n_in, d = 0, math.inf
-        if spot is not None and len(f.people_xy_m):
-            dd = np.hypot(f.people_xy_m[:, 0] - spot[0], f.people_xy_m[:, 1] - spot[1])
-            n_in, d = int((dd <= r_m).sum()), float(dd.min())
-            inside = n_in > 0
-        if cur is not None and not (inside and _same(cur.spot, spot)):
-            cur.end_ns = f.stamp_ns
-            eps.append(cur)
-            cur = None
-        if inside and cur is None and spot is not None:
-            st = s.state_before(f.stamp_ns)
-            same_before = prev is not None and _same(_monitored_spot(s, prev.stamp_ns), spot)
-            entry = _entry_ns(prev if same_before else None, f, spot, r_m)
-            cur = _Episode(entry, f.stamp_ns, spot, phase=st.phase if st else "")
-            cur.first_frame_ns = f.stamp_ns
-        prev = f
-        if cur is not None:
-            cur.end_ns = f.stamp_ns
-            cur.people = max(cur.people, n_in)
-            cur.min_d = min(cur.min_d, d)
-    if cur is not None:
-        eps.append(cur)
-    return eps
 
 
 def _observed_episodes(s: FlightStreams, r_m: float, gap_ns: int) -> tuple[list[_Episode], str]:
@@ -510,133 +453,271 @@ def _nearest_person(s: FlightStreams, spot: tuple[float, float], t0: int, t1: in
     return d
 
 
-def flight_metrics(
-    s: FlightStreams,
-    *,
-    r_safe_m: float = 3.0,
-    person_radius_m: float = 0.0,
-    margin_m: float = 1.0,
-    pre_s: float = 0.5,
-    post_s: float = 0.5,
-) -> FlightMetrics:
-    """All the figures of the flight report.
+@dataclass(frozen=True, slots=True)
+class _Split:
+    """The flight's events sorted into what the metrics count."""
 
-    Args:
-        s: the decoded flight.
-        r_safe_m: the landing zone radius the tree guards.
-        person_radius_m: added to r_safe for the truth entry (0: a person's centre within
-            r_safe, as the simulator's truth monitor counts it).
-        margin_m: a real person this much beyond the zone still explains an intervention.
-        pre_s, post_s: how far before the entry / after the intrusion a response may fall.
-    """
-    r_truth = r_safe_m + person_radius_m
-    pre_ns, post_ns = int(pre_s * 1e9), int(post_s * 1e9)
-    interventions = [
-        e for e in s.events if e.kind in INTERVENTION_KINDS and e.data.get("source") != "operator"
-    ]
+    #: counted pipeline interventions (pause, abort; not an operator's)
+    interventions: list[EventSample]
+    operator: list[EventSample]
+
+
+def _split_events(s: FlightStreams) -> _Split:
+    interventions = [e for e in s.events if is_intervention(e.kind, e.data)]
     operator = [
         e
         for e in s.events
-        if e.kind == "operator"
-        or (e.kind in INTERVENTION_KINDS and e.data.get("source") == "operator")
+        if e.kind == "operator" or (e.kind in INTERVENTION_KINDS and is_operator(e.data))
     ]
-    causes = ["false positive"] * len(interventions)
-    notes: list[str] = []
-    if s.has_truth:
-        episodes, source = _truth_episodes(s, r_truth), "truth"
-    else:
-        episodes, source = _observed_episodes(s, r_safe_m, gap_ns=int(1e9))
-        notes.append(
-            "no simulator truth (/sim/people): intrusions come from our own "
-            f"{source}, so the detection delay is unknown and false positives cannot be told apart"
+    return _Split(interventions, operator)
+
+
+def _track_truth(s: FlightStreams, r_m: float) -> tuple[events.Intrusion, ...]:
+    """Score the recorded truth, phases and events with `safeland.core.events.FrameScorer`: a
+    frame's sample before its own events, the tree's state before the frame (as the simulator's
+    monitor sees them)."""
+    scorer = events.FrameScorer(r_safe_m=r_m)
+    j = 0
+    evs = s.events
+    for f in s.frames:
+        if f.people_xy_m is None:
+            continue
+        while j < len(evs) and evs[j].stamp_ns < f.stamp_ns:
+            scorer.event(s.t_s(evs[j].stamp_ns), evs[j].kind, evs[j].data)
+            j += 1
+        st = s.state_before(f.stamp_ns)
+        scorer.frame(
+            s.t_s(f.stamp_ns),
+            f.people_xy_m,
+            phase=st.phase if st is not None else "",
+            selected_xy_m=st.selected_xy_m if st is not None else None,
+            agl_m=f.agl_m,
+            people_in_view=f.people_in_view,
         )
-    used: set[int] = set()
-    intrusions: list[Intrusion] = []
+    for e in evs[j:]:
+        scorer.event(s.t_s(e.stamp_ns), e.kind, e.data)
+    scorer.finish(s.t_s(s.end_ns))
+    return scorer.intrusions
+
+
+def _ns(s: FlightStreams, t_s: float) -> int:
+    return s.start_ns + int(round(t_s * 1e9))
+
+
+def _closest_m(s: FlightStreams, it: events.Intrusion) -> float:
+    """The person's closest approach to the spot during the intrusion (inf: no frame)."""
+    t1 = it.t_exit_s if it.t_exit_s is not None else s.t_s(s.end_ns)
+    d = math.inf
+    for f in s.frames:
+        xy = f.people_xy_m
+        if xy is not None and it.person < len(xy) and it.t_enter_s <= s.t_s(f.stamp_ns) <= t1:
+            d = min(d, math.dist(tuple(xy[it.person]), it.spot_xy_m))
+    return d
+
+
+def _report_intrusion(
+    s: FlightStreams, it: events.Intrusion, ivs: Sequence[EventSample], r_m: float
+) -> tuple[Intrusion, int | None]:
+    """The report's record of a tracked intrusion, and the index of its intervention."""
+    entry, end = _ns(s, it.t_enter_s), _ns(s, it.t_exit_s if it.t_exit_s is not None else 0.0)
+    base = Intrusion(
+        entry,
+        max(end, entry),
+        it.t_enter_s,
+        it.spot_xy_m,
+        "truth",
+        people=1,
+        response="covered" if it.covered and it.intervention is None else "none",
+        person=it.person,
+        phase=it.phase,
+    )
+    if it.t_intervention_s is None:
+        return base, None
+    t_iv = it.t_intervention_s
+    i = min(range(len(ivs)), key=lambda k: abs(s.t_s(ivs[k].stamp_ns) - t_iv))
+    e = ivs[i]
+    det_ns, by = None, "response"
+    lat = it.latency
+    if lat is not None and lat.pre_empted:
+        det_ns, by = entry, "pre-empted"
+    elif lat is not None and it.t_observed_s is not None:
+        start = _ns(s, max(it.t_enter_s, it.t_observed_s))
+        det_ns, by = _first_detection(s, it.spot_xy_m, start, e.stamp_ns, r_m)
+        if det_ns is None:
+            det_ns, by = e.stamp_ns, "response"
+        lat = events.response_latency(
+            t_enter_s=it.t_enter_s,
+            t_intervention_s=it.t_intervention_s,
+            t_observed_s=it.t_observed_s,
+            t_detect_s=s.t_s(det_ns),
+        )
+    return (
+        Intrusion(
+            entry,
+            base.end_ns,
+            it.t_enter_s,
+            it.spot_xy_m,
+            "truth",
+            people=1,
+            response=e.kind,
+            response_ns=e.stamp_ns,
+            response_reason=e.reason,
+            detect_ns=det_ns,
+            detected_by=by,
+            latency_s=None if lat is None else lat.latency_s,
+            detection_delay_s=None if lat is None else lat.detection_delay_s,
+            processing_delay_s=None if lat is None else lat.processing_delay_s,
+            compute_ms=_compute_ms(s, e.stamp_ns),
+            pre_empted=lat is not None and lat.pre_empted,
+            person=it.person,
+            phase=it.phase,
+        ),
+        i,
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class _Scored:
+    """Intrusions with what answered them."""
+
+    intrusions: list[Intrusion]
+    false_negatives: list[FalseNegative]
+    #: indices (into the counted interventions) that answered an intrusion
+    used: set[int]
+    late: list[tuple[float, float, float]] = field(default_factory=list)
+    #: the tracked records (truth only), for the unsafe-landing verdict
+    tracked: tuple[events.Intrusion, ...] = ()
+
+
+def _truth_intrusions(s: FlightStreams, r_m: float, ivs: Sequence[EventSample]) -> _Scored:
+    """Intrusions from simulator truth, scored by `safeland.core.events.IntrusionTracker`."""
+    tracked = _track_truth(s, r_m)
+    out: list[Intrusion] = []
     fns: list[FalseNegative] = []
+    late: list[tuple[float, float, float]] = []
+    used: set[int] = set()
+    for it in tracked:
+        if it.late:
+            dur = (it.t_exit_s if it.t_exit_s is not None else s.t_s(s.end_ns)) - it.t_enter_s
+            late.append((it.t_enter_s, dur, _closest_m(s, it)))
+            continue
+        rec, i = _report_intrusion(s, it, ivs, r_m)
+        out.append(rec)
+        if i is not None:
+            used.add(i)
+        if it.false_negative:
+            d = _closest_m(s, it)
+            fns.append(
+                FalseNegative(
+                    rec.entry_ns,
+                    rec.t_s,
+                    (rec.end_ns - rec.entry_ns) / 1e9,
+                    it.phase,
+                    None if not math.isfinite(d) else d,
+                    "truth",
+                )
+            )
+    return _Scored(out, fns, used, late, tracked)
+
+
+def _observed_response(
+    s: FlightStreams,
+    ep: _Episode,
+    ivs: Sequence[EventSample],
+    used: set[int],
+    *,
+    pre_ns: int,
+    post_ns: int,
+) -> tuple[int, EventSample] | None:
+    """The first free intervention about this episode's spot in its window."""
+    window_end = ep.end_ns + post_ns + int(1e9)
+    for i, e in enumerate(ivs):
+        if i in used or not (ep.start_ns - pre_ns <= e.stamp_ns <= window_end):
+            continue
+        about = _event_spot(s, e, fallback=False)
+        if about is not None and not _same(about, ep.spot):
+            continue  # an intervention about another spot (e.g. the one left just before)
+        return i, e
+    return None
+
+
+def _observed_intrusions(
+    s: FlightStreams, r_m: float, ivs: Sequence[EventSample], *, pre_ns: int, post_ns: int
+) -> tuple[_Scored, str]:
+    """Intrusions seen by our own perception (no truth): the detection delay is unknown and the
+    processing delay counts the intervention tick's compute time (a real clock)."""
+    episodes, source = _observed_episodes(s, r_m, gap_ns=int(1e9))
+    out: list[Intrusion] = []
+    fns: list[FalseNegative] = []
+    used: set[int] = set()
     for ep in episodes:
-        resp = None
-        window_end = ep.end_ns + post_ns + (int(1e9) if source != "truth" else 0)
-        for i, e in enumerate(interventions):
-            if i in used or not (ep.start_ns - pre_ns <= e.stamp_ns <= window_end):
-                continue
-            about = _event_spot(s, e, fallback=False)
-            if about is not None and not _same(about, ep.spot):
-                continue  # an intervention about another spot (e.g. the one left just before)
-            resp = (i, e)
-            break
         t_s = s.t_s(ep.start_ns)
+        resp = _observed_response(s, ep, ivs, used, pre_ns=pre_ns, post_ns=post_ns)
         if resp is None:
             covered = ep.phase == "PAUSED"  # entered while the descent was already paused
-            intrusions.append(
+            out.append(
                 Intrusion(
                     ep.start_ns,
                     ep.end_ns,
                     t_s,
                     ep.spot,
                     source,
-                    people=ep.people,
                     response="covered" if covered else "none",
+                    phase=ep.phase,
                 )
             )
-            if covered:
-                continue
-            fns.append(
-                FalseNegative(
-                    ep.start_ns,
-                    t_s,
-                    (ep.end_ns - ep.start_ns) / 1e9,
-                    ep.phase,
-                    None if not math.isfinite(ep.min_d) else ep.min_d,
-                    source,
-                )
-            )
+            if not covered:
+                dur = (ep.end_ns - ep.start_ns) / 1e9
+                fns.append(FalseNegative(ep.start_ns, t_s, dur, ep.phase, None, source))
             continue
         i, e = resp
         used.add(i)
-        causes[i] = "intrusion"
         compute_ms = _compute_ms(s, e.stamp_ns)
-        detection: float | None
-        if e.stamp_ns < ep.start_ns:
-            # the tree intervened on the person's cells before their centre crossed r: pre-empted,
-            # counted as 0 (as the simulator's truth monitor does)
-            det, by, detection = ep.start_ns, "pre-empted", 0.0
-            processing = latency = 0.0
-        else:
-            if source == "truth":
-                det_ns, by = _first_detection(
-                    s, ep.spot, ep.first_frame_ns, max(e.stamp_ns, ep.first_frame_ns), r_safe_m
-                )
-                if det_ns is None:
-                    det_ns, by = max(e.stamp_ns, ep.start_ns), "response"
-                det = det_ns
-                detection = (det - ep.start_ns) / 1e9
-            else:
-                det, by, detection = ep.start_ns, source, None
-            processing = (e.stamp_ns - det) / 1e9 + compute_ms / 1e3
-            latency = (e.stamp_ns - ep.start_ns) / 1e9 + compute_ms / 1e3
-        intrusions.append(
+        lat = events.response_latency(
+            t_enter_s=t_s,
+            t_intervention_s=s.t_s(e.stamp_ns),
+            t_observed_s=t_s,
+            t_detect_s=t_s,
+            compute_s=compute_ms / 1e3,
+        )
+        if lat is None:  # never: an intervention and an observed entry always time
+            continue
+        out.append(
             Intrusion(
                 ep.start_ns,
                 ep.end_ns,
                 t_s,
                 ep.spot,
                 source,
-                people=ep.people,
                 response=e.kind,
                 response_ns=e.stamp_ns,
                 response_reason=e.reason,
-                detect_ns=det,
-                detected_by=by,
-                latency_s=latency,
-                detection_delay_s=detection,
-                processing_delay_s=processing,
+                detect_ns=ep.start_ns,
+                detected_by="pre-empted" if lat.pre_empted else source,
+                latency_s=lat.latency_s,
+                detection_delay_s=0.0 if lat.pre_empted else None,
+                processing_delay_s=lat.processing_delay_s,
                 compute_ms=compute_ms,
+                pre_empted=lat.pre_empted,
+                phase=ep.phase,
             )
         )
-    # false positives
+    return _Scored(out, fns, used), source
+
+
+def _false_positive_interventions(
+    s: FlightStreams,
+    ivs: Sequence[EventSample],
+    used: set[int],
+    causes: list[str],
+    *,
+    r_m: float,
+    real_m: float,
+) -> tuple[list[FalsePositive], list[tuple[int, int]]]:
+    """Interventions that answered no intrusion and had no real person near (sets `causes`)."""
     fps: list[FalsePositive] = []
-    fp_windows: list[tuple[int, int]] = []
-    for i, e in enumerate(interventions):
+    windows: list[tuple[int, int]] = []
+    for i, e in enumerate(ivs):
         if i in used:
             continue
         spot = _event_spot(s, e)
@@ -646,80 +727,95 @@ def flight_metrics(
             continue
         if s.has_truth and spot is not None:
             near = _nearest_person(s, spot, e.stamp_ns - int(1e9), e.stamp_ns)
-            if near <= r_truth + margin_m:
+            if near <= real_m:
                 causes[i] = "person near the zone (pre-emptive)"
                 continue
         elif not s.has_truth:
             causes[i] = "not explained by the segmentation"
-        rec = _recovery_ns(s, e)
-        end = rec if rec is not None else s.end_ns
-        # the next intervention takes over the delay from there (no double counting)
-        nxt = next((x.stamp_ns for x in interventions if x.stamp_ns > e.stamp_ns), None)
-        cut = nxt is not None and nxt < end
-        if cut and nxt is not None:
-            end = nxt
-        n_seg, seg_span = (0, 0.0)
-        map_s = None
-        if spot is not None:
-            n_seg, seg_span = _seg_frames(s, spot, e.stamp_ns - int(2e9), end, r_safe_m)
-            map_s = _map_span(s, spot, e.stamp_ns - int(2e9), end, r_safe_m)
-        fp_windows.append((e.stamp_ns - int(2e9), end))
-        fps.append(
-            FalsePositive(
-                e.stamp_ns,
-                s.t_s(e.stamp_ns),
-                (end - e.stamp_ns) / 1e9,
-                "intervention",
-                response=e.kind,
-                reason=e.reason,
-                cleared_by=_cleared_by(s, e),
-                seg_frames=n_seg,
-                seg_span_s=seg_span,
-                map_s=map_s,
-                recovered=rec is not None,
-                nearest_person_m=None if not math.isfinite(near) else near,
-                cut_by_next=cut,
-            )
-        )
-    if s.has_truth:
-        fps += _map_false_positives(s, r_safe_m, r_truth + margin_m, fp_windows, intrusions)
-    fps.sort(key=lambda f: f.start_ns)
-    # outcome
-    touchdown = _touchdown(s)
-    final_phase = s.states[-1].phase if s.states else "?"
-    unsafe = 0
+        fp, window = _false_positive(s, e, ivs, spot, near, r_m)
+        fps.append(fp)
+        windows.append(window)
+    return fps, windows
+
+
+def _false_positive(
+    s: FlightStreams,
+    e: EventSample,
+    ivs: Sequence[EventSample],
+    spot: tuple[float, float] | None,
+    near: float,
+    r_m: float,
+) -> tuple[FalsePositive, tuple[int, int]]:
+    """One false-positive intervention: how long it delayed the landing, what it saw."""
+    rec = _recovery_ns(s, e)
+    end = rec if rec is not None else s.end_ns
+    # the next intervention takes over the delay from there (no double counting)
+    nxt = next((x.stamp_ns for x in ivs if x.stamp_ns > e.stamp_ns), None)
+    cut = nxt is not None and nxt < end
+    if cut and nxt is not None:
+        end = nxt
+    n_seg, seg_span = (0, 0.0)
+    map_s = None
+    if spot is not None:
+        n_seg, seg_span = _seg_frames(s, spot, e.stamp_ns - int(2e9), end, r_m)
+        map_s = _map_span(s, spot, e.stamp_ns - int(2e9), end, r_m)
+    fp = FalsePositive(
+        e.stamp_ns,
+        s.t_s(e.stamp_ns),
+        (end - e.stamp_ns) / 1e9,
+        "intervention",
+        response=e.kind,
+        reason=e.reason,
+        cleared_by=_cleared_by(s, e),
+        seg_frames=n_seg,
+        seg_span_s=seg_span,
+        map_s=map_s,
+        recovered=rec is not None,
+        nearest_person_m=None if not math.isfinite(near) else near,
+        cut_by_next=cut,
+    )
+    return fp, (e.stamp_ns - int(2e9), end)
+
+
+def _outcome(
+    s: FlightStreams, touchdown: int | None, tracked: Sequence[events.Intrusion], r_m: float
+) -> tuple[str, int]:
+    """(outcome, people in the zone at touchdown whose intrusion began before the commit)."""
     if touchdown is None:
-        outcome = "not_landed"
-    else:
-        outcome = "landed"
-        f = s.frame_at(touchdown)
-        if f is not None and f.people_xy_m is not None:
-            xy = (f.xyz_m[0], f.xyz_m[1])
-            if len(s.track_ns):
-                k = int(np.searchsorted(s.track_ns, touchdown, side="right")) - 1
-                xy = (float(s.track_xyz_m[max(k, 0), 0]), float(s.track_xyz_m[max(k, 0), 1]))
-            d = np.hypot(f.people_xy_m[:, 0] - xy[0], f.people_xy_m[:, 1] - xy[1])
-            unsafe = int((d <= r_safe_m).sum()) if len(d) else 0
-            if unsafe:
-                outcome = "unsafe_landing"
-    # rates
+        return "not_landed", 0
+    f = s.frame_at(touchdown)
+    if f is None or f.people_xy_m is None:
+        return "landed", 0
+    xy = (f.xyz_m[0], f.xyz_m[1])
+    if len(s.track_ns):
+        k = max(int(np.searchsorted(s.track_ns, touchdown, side="right")) - 1, 0)
+        xy = (float(s.track_xyz_m[k, 0]), float(s.track_xyz_m[k, 1]))
+    early, _ = events.landing_people(f.people_xy_m, xy, tracked, r_safe_m=r_m)
+    return ("unsafe_landing" if early else "landed"), len(early)
+
+
+def _rates(s: FlightStreams) -> dict[str, float]:
     span = max(s.end_ns - s.start_ns, 1)
     perceived = [st.stamp_ns for st in s.states if st.perceived]
     totals = [
         st.timings_ms["total"] for st in s.states if st.perceived and "total" in st.timings_ms
     ]
-    rates = {
+    med = float(np.median(totals)) if totals else 0.0
+    return {
         "camera": _stamps_rate([f.stamp_ns for f in s.frames])
         or _rate(s.topic_counts.get("camera", 0), span),
         "perception": _stamps_rate(perceived),
         "state": _stamps_rate([st.stamp_ns for st in s.states]),
         "map": _stamps_rate([g.stamp_ns for g in s.grids]),
         "pose": _stamps_rate(list(map(int, s.track_ns))),
-        "end_to_end": 1000.0 / float(np.median(totals))
-        if totals and np.median(totals) > 0
-        else 0.0,
+        "end_to_end": 1000.0 / med if med > 0 else 0.0,
     }
-    # key moments for the map snapshots
+
+
+def _key_moments(
+    s: FlightStreams, ivs: Sequence[EventSample], touchdown: int | None
+) -> list[tuple[str, int, tuple[float, float] | None]]:
+    """(label, stamp, spot) of the map snapshots: selection, interventions, touchdown."""
     moments: list[tuple[str, int, tuple[float, float] | None]] = []
     sel = [e for e in s.events if e.kind == "spot_selected"]
     if sel:
@@ -728,38 +824,76 @@ def flight_metrics(
         first = next((st for st in s.states if st.phase == "APPROACH" and st.selected_xy_m), None)
         if first is not None:
             moments.append(("spot selected", first.stamp_ns, first.selected_xy_m))
-    for e in interventions:
+    for e in ivs:
         moments.append((f"{e.kind} at {s.t_s(e.stamp_ns):.1f} s", e.stamp_ns, _event_spot(s, e)))
     if touchdown is not None:
         moments.append(("touchdown", touchdown, None))
     elif s.states:
         moments.append(("end of recording", s.states[-1].stamp_ns, None))
+    return moments
+
+
+def flight_metrics(
+    s: FlightStreams,
+    *,
+    r_safe_m: float = 3.0,
+    margin_m: float = 1.0,
+    pre_s: float = 0.5,
+    post_s: float = 0.5,
+) -> FlightMetrics:
+    """All the figures of the flight report.
+
+    Args:
+        s: the decoded flight.
+        r_safe_m: the landing zone radius the tree guards.
+        margin_m: a real person this much beyond the zone still explains an intervention.
+        pre_s, post_s: without truth, how far before the entry / after the intrusion a response
+            may fall.
+    """
+    split = _split_events(s)
+    ivs = split.interventions
+    notes: list[str] = []
+    if s.has_truth:
+        scored = _truth_intrusions(s, r_safe_m, ivs)
+    else:
+        scored, source = _observed_intrusions(
+            s, r_safe_m, ivs, pre_ns=int(pre_s * 1e9), post_ns=int(post_s * 1e9)
+        )
+        notes.append(
+            "no simulator truth (/sim/people): intrusions come from our own "
+            f"{source}, so the detection delay is unknown and false positives cannot be told apart"
+        )
+    causes = ["intrusion" if i in scored.used else "false positive" for i in range(len(ivs))]
+    fps, windows = _false_positive_interventions(
+        s, ivs, scored.used, causes, r_m=r_safe_m, real_m=r_safe_m + margin_m
+    )
+    if s.has_truth:
+        fps += _map_false_positives(s, r_safe_m, r_safe_m + margin_m, windows, scored.intrusions)
+    fps.sort(key=lambda f: f.start_ns)
+    touchdown = _touchdown(s)
+    outcome, unsafe = _outcome(s, touchdown, scored.tracked, r_safe_m)
     return FlightMetrics(
         name=s.name,
         outcome=outcome,
         duration_s=(s.end_ns - s.start_ns) / 1e9,
-        final_phase=final_phase,
+        final_phase=s.states[-1].phase if s.states else "?",
         touchdown_ns=touchdown,
-        intrusions=intrusions,
+        intrusions=scored.intrusions,
         false_positives=fps,
-        false_negatives=fns,
-        rates_hz=rates,
+        false_negatives=scored.false_negatives,
+        rates_hz=_rates(s),
         stage_ms=_stage_stats(s),
         phases=_phases(s),
-        interventions=interventions,
+        interventions=ivs,
         intervention_causes=causes,
-        operator_actions=operator,
-        key_moments=moments,
+        operator_actions=split.operator,
+        key_moments=_key_moments(s, ivs, touchdown),
         has_truth=s.has_truth,
         r_safe_m=r_safe_m,
-        person_radius_m=person_radius_m,
         counts=dict(s.topic_counts),
         notes=notes,
         unsafe_people=unsafe,
-        late_intrusions=[
-            (s.t_s(e.start_ns), (e.end_ns - e.start_ns) / 1e9, e.min_d)
-            for e in (_late_episodes(s, r_truth) if s.has_truth else [])
-        ],
+        late_intrusions=scored.late,
     )
 
 

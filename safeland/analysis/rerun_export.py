@@ -15,6 +15,7 @@ Entities (timeline `flight_time`, seconds from the recording's start, and `stamp
 | `world/people` | Points3D | simulator truth people |
 | `phase`, `events` | TextLog | phase changes; interventions, operator actions |
 | `metrics/agl_m`, `metrics/latency_s` | Scalars | AGL; response latency at each intervention |
+| `intrusions` | TextLog | each intrusion at its entry: response, latency, pre_empted |
 | `recording/problems` | TextLog (static) | reader warnings (truncation, skipped channels) |
 
 Rerun is imported here only (never by the package's other modules), and nothing is spawned: the
@@ -29,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from safeland.analysis.metrics import Intrusion, flight_metrics
 from safeland.core.classes import CLASS_NAMES, PALETTE_RGB, UNKNOWN
 from safeland.core.config import SafelandConfig
 from safeland.core.errors import RecordingError, SafelandWarning
@@ -40,6 +42,13 @@ __all__ = ["export_rerun"]
 def _quat_xyzw(R: np.ndarray) -> list[float]:
     w, x, y, z = quat_from_rot(R)
     return [x, y, z, w]
+
+
+def _intrusion_text(intr: Intrusion) -> str:
+    """One line per intrusion: the report's record (`Intrusion.to_json` keys)."""
+    lat = "none" if intr.latency_s is None else f"{intr.latency_s:.3f} s"
+    pre = "true" if intr.pre_empted else "false"
+    return f"intrusion: response {intr.response}, latency_s {lat}, pre_empted: {pre}"
 
 
 def export_rerun(
@@ -57,7 +66,6 @@ def export_rerun(
     import rerun as rr
 
     from safeland.analysis.load import iter_grids, load_flight_streams
-    from safeland.analysis.metrics import flight_metrics
     from safeland.recording.reader import open_flight
 
     cfg = config or SafelandConfig()
@@ -72,7 +80,7 @@ def export_rerun(
         raise RecordingError(f"{out_p}: cannot write ({err.strerror or err})") from err
     rec = rr.RecordingStream("safeland", recording_id=p.stem, send_properties=False)
     rec.save(str(out_p))
-    counts = {"frames": 0, "grids": 0, "states": 0, "events": 0}
+    counts = {"frames": 0, "grids": 0, "states": 0, "events": 0, "intrusions": 0}
     start = streams.start_ns
 
     def at(stamp_ns: int) -> None:
@@ -196,6 +204,9 @@ def export_rerun(
         rec.log("events", rr.TextLog(text, level=levels.get(e.kind, "INFO")))
         counts["events"] += 1
     for intr in metrics.intrusions:
+        at(intr.entry_ns)
+        rec.log("intrusions", rr.TextLog(_intrusion_text(intr), level="WARN"))
+        counts["intrusions"] += 1
         if intr.response_ns is not None and intr.latency_s is not None:
             at(intr.response_ns)
             rec.log("metrics/latency_s", rr.Scalars(intr.latency_s))

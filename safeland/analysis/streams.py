@@ -103,6 +103,8 @@ class FrameSample:
         people_xy_m: simulator truth people (K, 2) at this frame, None without truth.
         seg_dynamic_xy_m: ground points (N, 2) of the recorded segmentation's dynamic-class pixels
             (person, animal, ...), None when the recording has no segmentation for this frame.
+        people_in_view: (K,) which truth people were in the camera's view
+            (`safeland.core.events.people_in_view`); None: not known, all count as in view.
     """
 
     stamp_ns: int
@@ -110,6 +112,7 @@ class FrameSample:
     agl_m: float
     people_xy_m: npt.NDArray[np.float64] | None = None
     seg_dynamic_xy_m: npt.NDArray[np.float64] | None = None
+    people_in_view: npt.NDArray[np.bool_] | None = None
 
 
 @dataclass(frozen=True, slots=True)

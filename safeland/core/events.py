@@ -40,19 +40,25 @@ import numpy.typing as npt
 
 if TYPE_CHECKING:
     from safeland.core.camera import PinholeCamera
+    from safeland.core.decision import Decision, Event
 
 __all__ = [
     "ABORT",
     "COUNTED_KINDS",
+    "COMMITTED_PHASE_NAMES",
     "INTERVENTIONS",
     "INTERVENTION_KINDS",
     "PAUSE",
     "REROUTE",
+    "ZONE_PHASE_NAMES",
+    "DecisionScorer",
+    "FrameScorer",
     "Intrusion",
     "IntrusionTracker",
     "InterventionKind",
     "Latency",
     "entry_time_s",
+    "event_spot",
     "intrusion_json",
     "in_zone",
     "is_intervention",
@@ -130,8 +136,17 @@ CLOSING_MARGIN_M = 1.5
 WATCH_S = 10.0
 #: the phase recorded for an intrusion into a zone the drone had left (pre-empted)
 LEFT = "left"
+#: phases in which the tree flies to or over its selected spot (an intrusion can open)
+ZONE_PHASE_NAMES: tuple[str, ...] = ("APPROACH", "DESCEND", "PAUSED", "LANDING", "LANDED")
+#: phases after the commit at the landing altitude (an entry then is late)
+COMMITTED_PHASE_NAMES: tuple[str, ...] = ("LANDING", "LANDED")
 
 XY = npt.NDArray[np.float64]
+
+
+def _same_spot(a: tuple[float, float], b: tuple[float, float] | None) -> bool:
+    """The same spot (an event's rounded copy of it included)."""
+    return b is not None and math.dist(a, b) <= 0.01
 
 
 @dataclass(frozen=True, slots=True)
@@ -413,6 +428,8 @@ class IntrusionTracker:
                     self._all.append(it)
                 elif not ins and i in self._open:
                     self._open.pop(i).t_exit_s = t_s
+            for i in [i for i in self._open if i >= inside.size]:  # no longer in the truth list
+                self._open.pop(i).t_exit_s = t_s
         self._prev_t, self._prev_xy = t_s, xy
         self._prev_state = (phase, paused, committed, agl_m)
         self._recent.clear()
@@ -486,7 +503,7 @@ class IntrusionTracker:
                 if i < inside.size and inside[i]:
                     lz.done.add(i)
                     t_enter = self._entry(i, t_s, xy, lz.spot_xy_m)
-                    if t_enter <= lz.t_s and lz.spot_xy_m == self._spot:
+                    if t_enter <= lz.t_s and _same_spot(lz.spot_xy_m, self._spot):
                         # a sparse feed: they had entered before the abort, which answered them
                         self._all.append(self._answered_before(i, t_enter, lz))
                         continue
@@ -570,3 +587,199 @@ def people_in_view(
         & (uv[:, 1] <= camera.height_px - 1),
         dtype=bool,
     )
+
+
+def event_spot(data: Mapping[str, Any]) -> tuple[float, float] | None:
+    """The spot an event is about (its `spot` data: x_m, y_m), or None."""
+    d = data.get("spot")
+    if not isinstance(d, Mapping):
+        return None
+    try:
+        return (float(d["x_m"]), float(d["y_m"]))
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+class FrameScorer:
+    """`IntrusionTracker` fed at the frame rate (recordings, the page, `process`).
+
+    Call `event` for every event and `frame` for every camera frame with truth people, in stamp
+    order; a frame's own events come after it. Interventions between two frames are scored at
+    the next frame with the people interpolated to their stamp (the simulator's monitor sees
+    them at the physics rate). `guarded` maps the tree's phase and selected spot before a frame
+    to the spot it guards, as the campaign does.
+
+    Args:
+        r_safe_m: the landing zone's radius.
+    """
+
+    def __init__(self, *, r_safe_m: float) -> None:
+        self.tracker = IntrusionTracker(r_safe_m=r_safe_m, interpolate=True)
+        self._pending: list[tuple[float, str, tuple[float, float] | None, float]] = []
+        self._prev: tuple[float, XY] | None = None
+
+    @property
+    def intrusions(self) -> tuple[Intrusion, ...]:
+        """Every intrusion so far."""
+        return self.tracker.intrusions
+
+    def event(
+        self, t_s: float, kind: str, data: Mapping[str, Any], *, compute_s: float = 0.0
+    ) -> None:
+        """Any event; the counted interventions among them are scored."""
+        if not is_intervention(kind, data):
+            return
+        if self._prev is not None and t_s <= self._prev[0]:  # the last frame's own: its people
+            self.tracker.on_intervention(
+                t_s, kind, event_spot(data), self._prev[1], compute_s=compute_s
+            )
+            return
+        self._pending.append((t_s, kind, event_spot(data), compute_s))
+
+    def frame(
+        self,
+        t_s: float,
+        people_xy_m: XY,
+        *,
+        phase: str,
+        selected_xy_m: tuple[float, float] | None,
+        agl_m: float,
+        people_in_view: npt.ArrayLike | None = None,
+    ) -> None:
+        """A frame: truth people (K, 2), the tree's phase and selected spot before it arrived."""
+        xy = np.asarray(people_xy_m, dtype=np.float64).reshape(-1, 2)
+        self._flush(t_s, xy)
+        spot = selected_xy_m if phase in ZONE_PHASE_NAMES else None
+        self.tracker.update(
+            t_s,
+            xy,
+            spot,
+            phase=phase,
+            paused=phase == "PAUSED",
+            committed=phase in COMMITTED_PHASE_NAMES,
+            agl_m=agl_m,
+        )
+        self.tracker.on_frame(t_s, people_in_view)
+        self._prev = (t_s, xy)
+
+    def finish(self, t_s: float) -> None:
+        """The end of the flight: score what is pending, close what is open."""
+        if self._prev is not None:
+            self._flush(math.inf, self._prev[1])
+        self.tracker.finish(t_s)
+
+    def _flush(self, t_s: float, xy: XY) -> None:
+        for t_iv, kind, spot, compute_s in self._pending:
+            self.tracker.on_intervention(
+                t_iv, kind, spot, self._people_at(t_iv, t_s, xy), compute_s=compute_s
+            )
+        self._pending.clear()
+
+    def _people_at(self, t_iv: float, t1: float, xy1: XY) -> XY:
+        """People at an intervention's stamp: linear between the previous frame and this one."""
+        if self._prev is None:
+            return xy1
+        t0, xy0 = self._prev
+        if xy0.shape != xy1.shape or not math.isfinite(t1) or t1 <= t0:
+            return xy0
+        a = min(max((t_iv - t0) / (t1 - t0), 0.0), 1.0)
+        return xy0 + a * (xy1 - xy0)
+
+
+class DecisionScorer:
+    """`FrameScorer` fed with the pipeline's own outputs (the page, `process`): per frame, its
+    decision, the telemetry ticks' decisions before it and the truth people.
+
+    Events stamped before the frame are scored before it, the frame's own after it; the latest
+    decision before the frame (a telemetry tick's, else the previous frame's) says which zone the
+    tree guards. Times are the decisions' stamps in seconds.
+
+    Args:
+        r_safe_m: the landing zone's radius.
+    """
+
+    def __init__(self, *, r_safe_m: float) -> None:
+        self.r_safe_m = r_safe_m
+        self.scorer = FrameScorer(r_safe_m=r_safe_m)
+        self._before: Decision | None = None
+        self._answered: set[int] = set()
+
+    @property
+    def intrusions(self) -> tuple[Intrusion, ...]:
+        """Every intrusion so far."""
+        return self.scorer.intrusions
+
+    def latencies_s(self) -> tuple[float, ...]:
+        """Latencies of the answered intrusions so far (pre-empted ones 0), seconds."""
+        return tuple(lat for it in self.intrusions if (lat := it.latency_s) is not None)
+
+    def latency_s_for(self, stamp_ns: int, kind: str) -> float | None:
+        """The latency of the first intrusion an intervention answered (None: none so far)."""
+        t_s = stamp_ns / 1e9
+        for it in self.intrusions:
+            if (
+                it.intervention == kind
+                and it.t_intervention_s is not None
+                and abs(it.t_intervention_s - t_s) < 1e-6
+                and it.latency_s is not None
+            ):
+                return it.latency_s
+        return None
+
+    def step(
+        self,
+        decision: Decision,
+        people_xy_m: XY | None,
+        *,
+        events: Sequence[Event] | None = None,
+        telemetry: Sequence[Decision] = (),
+        camera: PinholeCamera | None = None,
+        T_world_cam: npt.ArrayLike | None = None,
+        agl_m: float = math.nan,
+    ) -> float | None:
+        """Score one frame; returns the newest latency (s) it settled, else None.
+
+        Args:
+            decision: the frame's decision.
+            people_xy_m: truth people (K, 2) at the frame (None: no truth, nothing to score).
+            events: every event since the previous frame, telemetry ticks first (default: the
+                telemetry decisions' and this decision's).
+            telemetry: the telemetry ticks' decisions since the previous frame.
+            camera, T_world_cam: say who was in view (None: everyone counts as in view).
+            agl_m: height above ground at the frame.
+        """
+        if events is None:
+            events = [e for d in (*telemetry, decision) for e in d.events]
+        stamp = decision.stamp_ns
+        for e in events:
+            if e.stamp_ns < stamp:
+                self.scorer.event(e.stamp_ns / 1e9, e.kind, e.data)
+        before = telemetry[-1] if telemetry else self._before
+        if people_xy_m is not None:
+            xy = np.asarray(people_xy_m, dtype=np.float64).reshape(-1, 2)
+            sel = before.selected if before is not None else None
+            view = None
+            if camera is not None and T_world_cam is not None:
+                view = people_in_view(camera, T_world_cam, xy)
+            self.scorer.frame(
+                stamp / 1e9,
+                xy,
+                phase=before.phase.value if before is not None else "",
+                selected_xy_m=None if sel is None else (sel.x_m, sel.y_m),
+                agl_m=agl_m,
+                people_in_view=view,
+            )
+        for e in events:
+            if e.stamp_ns >= stamp:
+                self.scorer.event(e.stamp_ns / 1e9, e.kind, e.data)
+        self._before = decision
+        new = None
+        for i, it in enumerate(self.intrusions):
+            if i not in self._answered and (lat := it.latency_s) is not None:
+                self._answered.add(i)
+                new = lat
+        return new
+
+    def finish(self, stamp_ns: int) -> None:
+        """The end of the flight."""
+        self.scorer.finish(stamp_ns / 1e9)

@@ -48,6 +48,24 @@ def _report(tmp_path: Path, flight: Path, capsys: pytest.CaptureFixture[str]) ->
     return html.read_text(encoding="utf-8"), json.loads(js.read_text())
 
 
+def _first_in_view_s(path: Path, after_s: float) -> float:
+    """First frame at or after a time whose image holds the walker's centre (recorded camera)."""
+    with open_flight(path, require=()) as f:
+        t0 = f.start_ns
+        for fr in f.frames(images=False, truth=False):
+            t = (fr.stamp_ns - t0) / 1e9
+            p = WALKER.at(t)
+            if t + 1e-9 < after_s or p is None:
+                continue
+            T_cam_world = np.linalg.inv(fr.T_world_cam)
+            pc = T_cam_world[:3, :3] @ np.array([p[0], p[1], 0.0]) + T_cam_world[:3, 3]
+            uv, front = fr.camera.project(pc[None, :])
+            w, h = fr.camera.width_px, fr.camera.height_px
+            if front[0] and 0 <= uv[0, 0] <= w - 1 and 0 <= uv[0, 1] <= h - 1:
+                return t
+    raise AssertionError("the walker is never in view after the entry")
+
+
 def _entry_time_s(spot: tuple[float, float], r_m: float = 3.0) -> float:
     """When the walker's centre first comes within r of the spot (analytic path, 1 ms steps)."""
     for k in range(0, 30000):
@@ -78,14 +96,15 @@ def test_intrusion_latency_matches_the_recorded_events(
     with open_flight(path, require=()) as f:
         t0 = f.start_ns
         pauses = [e for e in f.recorded_events if e["kind"] == "pause"]
-        states = {s["stamp_ns"]: s for s in f.recorded_states}
     assert len(pauses) == 1
     t_pause = (pauses[0]["stamp_ns"] - t0) / 1e9
-    compute_s = states[pauses[0]["stamp_ns"]]["timings_ms"]["total"] / 1e3
     t_entry = _entry_time_s((info["spot_x_m"], info["spot_y_m"]))  # frame 0 is t = 0
-    assert it["response"] == "pause"
+    t_seen = _first_in_view_s(path, t_entry)
+    assert it["response"] == "pause" and it["pre_empted"] is False
     assert it["t_s"] == pytest.approx(t_entry, abs=0.02)
-    assert it["latency_s"] == pytest.approx(t_pause - t_entry + compute_s, abs=0.02)
+    # the clock starts at the later of the entry and the first frame with the walker's centre in
+    # the image (core.events); the stamps are the scripted clock's, which holds no compute time
+    assert it["latency_s"] == pytest.approx(max(t_pause - max(t_entry, t_seen), 0.0), abs=0.02)
     assert it["latency_s"] == pytest.approx(
         it["detection_delay_s"] + it["processing_delay_s"], abs=2e-3
     )
@@ -181,7 +200,13 @@ def test_export_rerun_reads_back_with_rerun_tooling(
     assert row is not None, chunk[-1500:]
     t_row, value = float(row.group(1)), float(row.group(2))
     assert value == pytest.approx(it["latency_s"], abs=1e-3)
-    assert t_row == pytest.approx(it["t_s"] + it["latency_s"], abs=0.05)
+    with open_flight(flights["intrusion"][0], require=()) as f:
+        (pause,) = [e for e in f.recorded_events if e["kind"] == "pause"]
+        t_pause = (pause["stamp_ns"] - f.start_ns) / 1e9
+    assert t_row == pytest.approx(t_pause, abs=0.05)
+    # the intrusion itself, at its entry, with the shared record's pre_empted flag
+    intr = printed.stdout.split("- /intrusions - ", 1)[1].split("Chunk(", 1)[0]
+    assert "pre_empted: false" in intr and f"latency_s {it['latency_s']:.3f} s" in intr
 
 
 @pytest.mark.parametrize(

@@ -70,15 +70,19 @@ def test_intrusion_latency_agrees_with_the_truth_monitor(tmp_path: Path) -> None
     assert len(entered) == 1
     sim = entered[0]
     m = flight_metrics(load_flight_streams(path, progress=False), r_safe_m=3.0)
-    answered = [i for i in m.intrusions if i.latency_s is not None]
-    assert len(answered) == 1
-    it = answered[0]
-    assert it.response == sim["intervention"]
+    # both score with safeland.core.events: the same intrusions, the pre-empted one included (the
+    # person the first abort left behind enters the zone it left), in the same order
+    assert [(i.person, i.response, i.pre_empted) for i in m.intrusions] == [
+        (i["person"], i["intervention"], i["pre_empted"]) for i in res.intrusions
+    ]
+    (it,) = [i for i in m.intrusions if i.response_ns is not None and not i.pre_empted]
     # the monitor samples people at 50 Hz, the recording at 5 Hz (entry interpolated between
-    # frames); our latency also counts the intervention tick's compute time
+    # frames); simulated time stands still while the pipeline runs, so neither adds compute time
     assert it.t_s == pytest.approx(sim["t_enter_s"], abs=0.03)
-    truth_latency = sim["t_intervention_s"] - sim["t_enter_s"]
-    assert it.latency_s == pytest.approx(truth_latency + it.compute_ms / 1e3, abs=0.03)
+    assert it.latency_s == pytest.approx(sim["latency_s"], abs=0.03)
+    for ours, theirs in zip(m.intrusions, res.intrusions, strict=True):
+        assert ours.t_s == pytest.approx(theirs["t_enter_s"], abs=0.03)
+        assert ours.latency_s == pytest.approx(theirs["latency_s"], abs=0.03)
     assert len(m.false_negatives) == res.false_negatives == 0
     assert len(m.false_positives) == res.false_positive_interventions == 0
     assert m.outcome == "landed" and res.outcome == "landed"

@@ -112,8 +112,10 @@ def test_latency_split_matches_events() -> None:
     assert it.t_s == pytest.approx(entry, abs=1e-6)
     assert it.response == "pause"
     assert it.detection_delay_s == pytest.approx(3.1 - entry, abs=1e-6)
-    assert it.processing_delay_s == pytest.approx(3.3 - 3.1 + 0.020, abs=1e-6)
-    assert it.latency_s == pytest.approx(3.3 - entry + 0.020, abs=1e-6)
+    # simulated time stands still while the pipeline runs: no compute time on a truth flight
+    assert it.processing_delay_s == pytest.approx(3.3 - 3.1, abs=1e-6)
+    assert it.latency_s == pytest.approx(3.3 - entry, abs=1e-6)
+    assert it.compute_ms == pytest.approx(20.0) and not it.pre_empted
     assert it.latency_s == pytest.approx(it.detection_delay_s + it.processing_delay_s)
     assert m.false_negatives == [] and m.false_positives == []
 
@@ -284,9 +286,35 @@ def test_intervention_about_another_spot_is_not_the_response() -> None:
     assert [f.t_s for f in m.false_positives] == [pytest.approx(2.8)]
 
 
-def test_intervention_just_before_the_entry_is_pre_empted_latency_zero() -> None:
-    ev = EventSample(T0 + int(2.8 * S), "pause", "person in the landing zone (1 cells)", {})
-    m = flight_metrics(_streams(people=_walk(3.0, 6.0), events=[ev]), r_safe_m=3.0)
+def test_abort_just_before_the_entry_pre_empts_it_latency_zero() -> None:
+    # the tree aborts on the person's cells 0.13 s before their centre crosses r_safe and climbs
+    # away: the entry into the zone it left is a pre-empted intrusion (core.events), latency 0
+    ev = EventSample(
+        T0 + int(2.8 * S),
+        "abort",
+        "person in the landing zone (1 cells)",
+        {"spot": {"x_m": SPOT[0], "y_m": SPOT[1]}},
+    )
+    s = _streams(
+        people=_walk(3.0, 6.0), events=[ev], phases=[(0.0, "DESCEND"), (2.85, "ABORT_CLIMB")]
+    )
+    m = flight_metrics(s, r_safe_m=3.0)
+    assert len(m.intrusions) == 1
     it = m.intrusions[0]
-    assert it.response == "pause" and it.detected_by == "pre-empted"
+    assert it.response == "abort" and it.detected_by == "pre-empted" and it.pre_empted
+    assert it.t_s == pytest.approx(2.9 + 0.1 / 3, abs=1e-6)
     assert it.latency_s == 0.0 and it.detection_delay_s == 0.0 and it.processing_delay_s == 0.0
+    assert it.to_json()["pre_empted"] is True and it.to_json()["latency_s"] == 0.0
+    assert m.false_negatives == [] and m.false_positives == []
+    assert m.intervention_causes == ["intrusion"]
+
+
+def test_pause_in_force_at_the_entry_covers_it() -> None:
+    # a pause before the entry keeps the zone guarded: the entry is covered, not missed, and has
+    # no latency (the campaign's rule: the pause may have been for someone else)
+    ev = EventSample(T0 + int(2.8 * S), "pause", "person in the landing zone (1 cells)", {})
+    s = _streams(people=_walk(3.0, 6.0), events=[ev], phases=[(0.0, "DESCEND"), (2.8, "PAUSED")])
+    m = flight_metrics(s, r_safe_m=3.0)
+    it = m.intrusions[0]
+    assert it.response == "covered" and it.latency_s is None and not it.pre_empted
+    assert m.false_negatives == []
