@@ -24,13 +24,14 @@ import numpy.typing as npt
 from safeland.core.config import SafelandConfig
 from safeland.core.decision import Decision, Event, Phase
 from safeland.core.errors import SafelandError
+from safeland.core.events import INTERVENTION_KINDS, DecisionScorer, intrusion_json
 from safeland.core.pipeline import Frame
-from safeland.core.spots import LandingSpot
 from webui.gate import OperatorGate
 from webui.operator_cmds import OperatorCommand, SelectSpot
 from webui.snapshot import LogLine, Snapshot
 
 __all__ = [
+    "INTERVENTION_KINDS",
     "DemoSettings",
     "Loop",
     "NewLanding",
@@ -41,9 +42,6 @@ __all__ = [
     "UnlockEvent",
     "snapshot_from_tick",
 ]
-
-#: event kinds that count as a safety intervention (response latency, interventions table)
-INTERVENTION_KINDS = ("pause", "abort", "reroute")
 
 
 class Tick(Protocol):
@@ -119,19 +117,21 @@ class UnlockEvent:
     reason: str
 
 
-class _IntrusionClock:
-    """Ground-truth response latency: a person's body enters the selected zone -> intervention.
+class _IntrusionClock(DecisionScorer):
+    """The page's intrusions and response latencies (ms): `safeland.core.events.DecisionScorer`,
+    the campaign's, `process`'s and `report`'s rule, fed with each tick."""
 
-    A person (truth centre, body radius `person_radius_m`) is in the zone when any part of the
-    body is within r_safe of the spot, which is also when the map can first show it there.
-    """
+    def __init__(self, r_safe_m: float) -> None:
+        super().__init__(r_safe_m=r_safe_m)
 
-    def __init__(self, r_safe_m: float, *, person_radius_m: float = 0.3) -> None:
-        self.r_safe_m = r_safe_m
-        self.person_radius_m = person_radius_m
-        self.entry_t_s: float | None = None
-        self.inside = False
-        self.last_spot: LandingSpot | None = None
+    def latencies_ms(self) -> tuple[float, ...]:
+        """Latencies of the answered intrusions so far (pre-empted ones 0), ms."""
+        return tuple(v * 1e3 for v in self.latencies_s())
+
+    def latency_ms_for(self, stamp_ns: int, kind: str) -> float | None:
+        """The latency of the first intrusion an intervention answered (None: none yet), ms."""
+        v = self.latency_s_for(stamp_ns, kind)
+        return None if v is None else v * 1e3
 
     def update(
         self,
@@ -139,24 +139,22 @@ class _IntrusionClock:
         decision: Decision,
         people_xy_m: npt.NDArray[np.float64] | None,
         events: tuple[Event, ...] | None = None,
+        *,
+        frame: Frame | None = None,
+        telemetry: tuple[Decision, ...] = (),
     ) -> float | None:
-        """Returns a latency (ms) when this tick's events answer a pending intrusion."""
-        evs = decision.events if events is None else events
-        # an abort clears the selection in the same tick: judge the zone it was flying to
-        sel = decision.selected or self.last_spot
-        self.last_spot = decision.selected
-        inside = False
-        if sel is not None and people_xy_m is not None and len(people_xy_m):
-            d = np.hypot(people_xy_m[:, 0] - sel.x_m, people_xy_m[:, 1] - sel.y_m)
-            inside = bool(d.min() - self.person_radius_m <= self.r_safe_m)
-        if inside and not self.inside and self.entry_t_s is None:
-            self.entry_t_s = t_s
-        self.inside = inside
-        if self.entry_t_s is not None and any(e.kind in INTERVENTION_KINDS for e in evs):
-            lat = (t_s - self.entry_t_s) * 1e3
-            self.entry_t_s = None
-            return lat
-        return None
+        """Score one tick (`t_s` unused: the stamps are the clock); a latency (ms) it settled."""
+        del t_s
+        lat = self.step(
+            decision,
+            people_xy_m,
+            events=decision.events if events is None and not telemetry else events,
+            telemetry=telemetry,
+            camera=None if frame is None else frame.camera,
+            T_world_cam=None if frame is None else frame.T_world_cam,
+            agl_m=math.nan if frame is None else float(frame.agl_m),
+        )
+        return None if lat is None else lat * 1e3
 
 
 class _RateMeter:
@@ -310,8 +308,8 @@ class Session:
         self._seq = 0
         self._log: deque[LogLine] = deque(maxlen=log_size)
         self._traj: deque[tuple[float, float, float]] = deque(maxlen=trajectory_size)
-        self._interventions: deque[tuple[float, str, str, float | None]] = deque(maxlen=50)
-        self._latencies: deque[float] = deque(maxlen=200)
+        #: (t_s, kind, reason, stamp_ns) of the interventions shown
+        self._interventions: deque[tuple[float, str, str, int]] = deque(maxlen=50)
         self._clock = _IntrusionClock(config.spots.r_safe_m)
         self._rate = _RateMeter()
         self._stop = threading.Event()
@@ -541,15 +539,18 @@ class Session:
         live_events = getattr(loop, "events", None)
         if isinstance(live_events, (list, deque)):  # a live loop logs every event it sees
             events = tuple(_event_from_dict(e) for e in self._new_live_events(live_events))
-        lat = self._clock.update(self._t_s, d, people, events)
-        if lat is not None:
-            self._latencies.append(lat)
+        self._clock.update(
+            self._t_s,
+            d,
+            people,
+            events,
+            frame=tick.frame,
+            telemetry=tuple(getattr(tick, "telemetry", ())),
+        )
         for e in events:
             self._log_line(e.kind, _event_text(e), **{k: v for k, v in e.data.items()})
             if e.kind in INTERVENTION_KINDS:
-                self._interventions.append(
-                    (self._t_s, e.kind, e.reason, lat if lat is not None else None)
-                )
+                self._interventions.append((self._t_s, e.kind, e.reason, e.stamp_ns))
         if loop.done:
             self._log_line("done", f"flight over: {getattr(loop, 'outcome', None)}")
         self._seq += 1
@@ -559,13 +560,20 @@ class Session:
             mode=self.mode,
             trajectory=np.array(self._traj, dtype=np.float64),
             log=tuple(self._log),
-            interventions=tuple(self._interventions),
-            latencies_ms=tuple(self._latencies),
+            interventions=tuple(
+                (t, kind, reason, self._clock.latency_ms_for(stamp_ns, kind))
+                for t, kind, reason, stamp_ns in self._interventions
+            ),
+            latencies_ms=self._clock.latencies_ms(),
             rates_hz={"pipeline": self._rate.tick()},
             r_safe_m=self.config.spots.r_safe_m,
             done=bool(loop.done),
             outcome=getattr(loop, "outcome", None),
-            extra={"settings": self.settings, "error": self._error},
+            extra={
+                "settings": self.settings,
+                "error": self._error,
+                "intrusions": tuple(intrusion_json(it) for it in self._clock.intrusions),
+            },
         )
         with self._cond:
             self._latest = snap
