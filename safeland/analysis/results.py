@@ -3,7 +3,7 @@
 Defined here, below `safeland.sim`, so that `safeland report RESULTS.json` reads what
 `safeland campaign` writes without the simulator. `aggregate_trials` is the one aggregation: the
 campaign calls it on its trials, the report on the trials it reads back, so both give the same
-figures. Scoring (docs/method.md, DESIGN step 7, decided): a pre-empted intrusion is listed with
+figures. Scoring (docs/method.md §7, decided): a pre-empted intrusion is listed with
 latency 0; a late intrusion (after the commit at the landing altitude) is reported apart and its
 trial counts as landed in `success_rate` but not in `success_rate_strict`; an unsafe landing is
 always a failure.

@@ -1,4 +1,4 @@
-"""SVG plots are well-formed and offline; campaign figures from a RESULTS.json (issue 3 schema)."""
+"""SVG plots are well-formed and offline; campaign figures from a RESULTS.json."""
 
 from __future__ import annotations
 
