@@ -74,6 +74,31 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         default="auto",
         help="auto: onnx for an .onnx file or a folder with model.onnx, else segformer",
     )
+    e.add_argument(
+        "--label-map",
+        metavar="TOML",
+        help="model class -> SafeLand class or ignore, for a model trained on another label set "
+        "(default: label_map.toml in the model folder)",
+    )
+    e.add_argument(
+        "--config",
+        metavar="FILE",
+        help="TOML over the defaults: spots.r_safe_m, spots.safe_classes, map.cell_m, "
+        "camera.hfov_deg for the spot figures; segmentation.* for the model when --model is "
+        "not given",
+    )
+    e.add_argument(
+        "--altitude-m",
+        type=float,
+        default=30.0,
+        help="assumed height of the (nadir) frames for the spot figures, through camera.hfov_deg",
+    )
+    e.add_argument(
+        "--m-per-px",
+        type=float,
+        default=0.0,
+        help="fixed ground sampling distance for the spot figures instead of altitude and hfov",
+    )
     e.add_argument("--threads", type=int, default=2)
     e.add_argument("--json", metavar="OUT", help="write the scores as JSON")
     e.set_defaults(func=run_eval)
@@ -134,25 +159,60 @@ def _deadline(hhmm: str) -> float:
     return t.timestamp()
 
 
-def _pick_model(path: str | None, backend: str, threads: int) -> Any:
+def _pick_model(
+    path: str | None,
+    backend: str,
+    threads: int,
+    label_map: str | None = None,
+    seg_cfg: Any = None,
+) -> Any:
     from safeland.core.config import SegmentationConfig
+    from safeland.core.errors import SegmentationError
     from safeland.segmentation import make_segmenter
     from safeland.segmentation.model import ONNX_FILE
 
+    lm = label_map or ""
+    if path is None and seg_cfg is not None and seg_cfg.model_path:
+        path, lm = seg_cfg.model_path, lm or seg_cfg.label_map
     if path is None:
         if backend == "segformer":
             from safeland.segmentation.backends import shipped_model_dir
 
             cfg = SegmentationConfig(
-                backend="segformer", model_path=str(shipped_model_dir()), threads=threads
+                backend="segformer",
+                model_path=str(shipped_model_dir()),
+                threads=threads,
+                label_map=lm,
             )
         else:
-            cfg = SegmentationConfig(backend="model", threads=threads)
+            cfg = SegmentationConfig(backend="model", threads=threads, label_map=lm)
         return make_segmenter(cfg)
     p = Path(path)
+    if not p.exists():
+        raise SegmentationError(f"{p}: no such model file or folder")
     if backend == "auto":
         backend = "onnx" if p.suffix == ".onnx" or (p / ONNX_FILE).is_file() else "segformer"
-    return make_segmenter(SegmentationConfig(backend=backend, model_path=str(p), threads=threads))
+    return make_segmenter(
+        SegmentationConfig(backend=backend, model_path=str(p), threads=threads, label_map=lm)
+    )
+
+
+def _spot_settings(args: argparse.Namespace, cfg: Any) -> Any:
+    from safeland.core.classes import class_id
+    from safeland.core.errors import SegmentationError
+    from safeland.segmentation.evaluate import SpotSettings
+
+    try:
+        return SpotSettings(
+            altitude_m=args.altitude_m,
+            hfov_deg=cfg.camera.hfov_deg,
+            cell_m=cfg.map.cell_m,
+            r_safe_m=cfg.spots.r_safe_m,
+            safe_classes=tuple(class_id(n) for n in cfg.spots.safe_classes),
+            m_per_px=args.m_per_px,
+        )
+    except ValueError as err:
+        raise SegmentationError(f"eval-segmenter: {err}") from err
 
 
 def run_eval(args: argparse.Namespace) -> int:
@@ -161,16 +221,32 @@ def run_eval(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
+    from safeland.core.config import load_config
     from safeland.segmentation.data import find_pairs, find_sequences, iter_folder
     from safeland.segmentation.evaluate import evaluate_images
 
+    cfg = load_config(args.config)
+    spots = _spot_settings(args, cfg)
     n = sum(len(find_pairs(s)) for d in args.dirs for s in find_sequences(d))
-    seg = _pick_model(args.model, args.backend, args.threads)
+    seg = _pick_model(
+        args.model,
+        args.backend,
+        args.threads,
+        label_map=args.label_map,
+        seg_cfg=cfg.segmentation if args.config else None,
+    )
+    lm = getattr(seg, "label_map", None)
+    if lm is not None:
+        print(f"label map {lm.path}: {lm.describe()}")
     images = chain.from_iterable(iter_folder(d) for d in args.dirs)
-    with tqdm(total=n, desc="evaluating", unit="img", file=sys.stderr) as bar:
-        res = evaluate_images(seg.probs, images, progress=bar)
+    # the bar clears itself (leave=False), so an error on a bad file stays the only line
+    with tqdm(
+        total=n, desc="evaluating", unit="img", file=sys.stderr, leave=False, disable=None
+    ) as bar:
+        res = evaluate_images(seg.probs, images, progress=bar, spots=spots)
     res["model"] = str(getattr(seg, "path", ""))
     res["backend"] = seg.name
+    res["label_map"] = str(lm.path) if lm is not None else None
     print(
         f"{res['images']} images, backend {seg.name}: mIoU {res['miou']:.2f}, "
         f"pixel accuracy {res['pixel_accuracy']:.2f}, person IoU {res['person_iou']}, "
@@ -181,12 +257,26 @@ def run_eval(args: argparse.Namespace) -> int:
         f"  people found (any pixel of a labelled person predicted person): "
         f"{pi['found']}/{pi['people']} ({pi['recall']} %)"
     )
+    print(
+        f"  safe ground ({', '.join(spots.to_json()['safe_classes'])} as one class): "
+        f"IoU {res['safe_ground_iou']}, recall {res['safe_ground_recall']}, "
+        f"precision {res['safe_ground_precision']}"
+    )
+    print(
+        f"  spots (r_safe {spots.r_safe_m:g} m, frames as seen from {spots.altitude_m:g} m"
+        + (f", {spots.m_per_px:g} m/px" if spots.m_per_px else "")
+        + f"): found in {res['spot_found']} of the {res['spot_frames']} frames whose labels "
+        f"have one ({res['spot_recall']} %); selected spot clear in the labels in "
+        f"{res['spot_selected_safe']} of {res['spot_selected']} ({res['spot_precision']} %)"
+    )
     print(f"  {'class':<12} {'IoU %':>7} {'recall %':>9}")
     for name, iou in res["per_class"].items():
         print(f"  {name:<12} {iou:7.2f} {res['per_class_recall'][name]:9.2f}")
     for sname, s in res.get("sequences", {}).items():
         print(
-            f"  {sname}: mIoU {s['miou']:.2f}, person IoU {s['person_iou']}, {s['images']} images"
+            f"  {sname}: mIoU {s['miou']:.2f}, person IoU {s['person_iou']}, "
+            f"safe-ground IoU {s['safe_ground_iou']}, spot recall {s['spot_recall']}, "
+            f"{s['images']} images"
         )
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2) + "\n")
