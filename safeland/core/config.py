@@ -251,6 +251,9 @@ class SegmentationConfig:
     #: truth | noisy | segformer | onnx | model (the shipped model)
     backend: str = "truth"
     model_path: str = ""
+    #: TOML label map (model class -> SafeLand class or "ignore") for a model trained on another
+    #: label set; "" = the model folder's label_map.toml when there is one
+    label_map: str = ""
     threads: int = 2
 
     def __post_init__(self) -> None:

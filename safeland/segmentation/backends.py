@@ -2,6 +2,8 @@
 
 Both read the model folder's `safeland_preprocessing.json`, return the softmax over the 20 classes
 at the model's output resolution (1/4 of its input for SegFormer) and the camera resized to it.
+A model trained on another label set comes with a label map (`label_map.py`): its K-class softmax
+is mapped onto the 20 classes after each run.
 """
 
 from __future__ import annotations
@@ -15,8 +17,9 @@ import numpy.typing as npt
 
 from safeland.core.errors import SegmentationError
 from safeland.core.segmenter import Segmentation
+from safeland.segmentation.label_map import LabelMap, find_label_map, load_label_map
 from safeland.segmentation.model import ONNX_FILE, quiet_hf
-from safeland.segmentation.preprocess import Preprocessing, check_image
+from safeland.segmentation.preprocess import PREPROCESSING_FILE, Preprocessing, check_image
 
 if TYPE_CHECKING:
     from safeland.core.pipeline import Frame
@@ -37,12 +40,32 @@ class _ModelSegmenter:
 
     name = "model"
     prep: Preprocessing
+    #: the model's classes onto the 20 (None: the model has the 20 classes itself)
+    label_map: LabelMap | None = None
 
     def probs(self, image_bgr: npt.NDArray[np.uint8]) -> npt.NDArray[np.float32]:
-        """Softmax (C, h, w) float32 of one BGR uint8 image."""
+        """Softmax (20, h, w) float32 of one BGR uint8 image (label-mapped when needed)."""
         img = check_image(image_bgr, who=self.name)
-        out = self._run(self.prep.prepare(img))
-        return np.ascontiguousarray(out[0], dtype=np.float32)
+        out = np.ascontiguousarray(self._run(self.prep.prepare(img))[0], dtype=np.float32)
+        if self.label_map is not None:
+            out = self.label_map.apply(out)
+        return out
+
+    def _check_classes(
+        self,
+        num_labels: int,
+        *,
+        where: Path,
+        label_map: str | Path | None,
+        model_names: list[str] | None,
+        who: str,
+    ) -> None:
+        """The 20 classes, or a label map that fits the model's `num_labels` outputs."""
+        lm_path = find_label_map(where, label_map)
+        if lm_path is None:
+            self.prep.check_labels(num_labels, who=who)
+            return
+        self.label_map = load_label_map(lm_path, num_channels=num_labels, model_names=model_names)
 
     def _run(self, x: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:  # pragma: no cover
         raise NotImplementedError
@@ -61,12 +84,20 @@ class SegformerSegmenter(_ModelSegmenter):
     fp16 on CUDA when a GPU is present, float32 on the CPU with `threads` torch threads.
 
     Raises:
-        SegmentationError: no such folder, not a SegFormer checkpoint, not 20 labels.
+        SegmentationError: no such folder, not a SegFormer checkpoint, not 20 labels and no
+            label map that fits.
     """
 
     name = "segformer"
 
-    def __init__(self, folder: str | Path, *, threads: int = 2, device: str = "auto") -> None:
+    def __init__(
+        self,
+        folder: str | Path,
+        *,
+        threads: int = 2,
+        device: str = "auto",
+        label_map: str | Path | None = None,
+    ) -> None:
         import torch
 
         p = Path(folder)
@@ -84,7 +115,12 @@ class SegformerSegmenter(_ModelSegmenter):
         except Exception as err:  # transformers raises many types for a bad folder
             msg = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
             raise SegmentationError(f"segformer: cannot load {p}: {msg}") from err
-        self.prep.check_labels(int(model.config.num_labels or 0), who=f"segformer: {p}")
+        n = int(model.config.num_labels or 0)
+        id2label = dict(getattr(model.config, "id2label", None) or {})
+        names = [str(id2label[i]) for i in range(n)] if set(id2label) == set(range(n)) else None
+        self._check_classes(
+            n, where=p, label_map=label_map, model_names=names, who=f"segformer: {p}"
+        )
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
         self.device = torch.device(device)
@@ -113,13 +149,19 @@ class OnnxSegmenter(_ModelSegmenter):
 
     TensorRT and CUDA execution providers are used when present, else the CPU one with `threads`.
 
+    A label-mapped model may output logits or probabilities: its output is taken as a softmax when
+    it is one (non-negative, summing to 1 over the channels), else the softmax is applied.
+
     Raises:
-        SegmentationError: no such file, not an ONNX model, not 20 output classes.
+        SegmentationError: no such file, not an ONNX model, not 20 output classes and no label
+            map that fits.
     """
 
     name = "onnx"
 
-    def __init__(self, path: str | Path, *, threads: int = 2) -> None:
+    def __init__(
+        self, path: str | Path, *, threads: int = 2, label_map: str | Path | None = None
+    ) -> None:
         import onnxruntime as ort
 
         p = Path(path)
@@ -145,7 +187,14 @@ class OnnxSegmenter(_ModelSegmenter):
         if not isinstance(channels, int):
             probe = np.zeros((1, 3, 64, 64), dtype=np.float32)
             channels = int(self.session.run(None, {self.input_name: probe})[0].shape[1])
-        self.prep.check_labels(channels, who=f"onnx: {p}")
+        names = (
+            list(self.prep.class_names)
+            if (p.parent / PREPROCESSING_FILE).is_file() and self.prep.num_labels == channels
+            else None
+        )
+        self._check_classes(
+            channels, where=p, label_map=label_map, model_names=names, who=f"onnx: {p}"
+        )
         self.path = p
         #: the input's symbolic dimensions (None where fixed), for the per-shape sessions
         self._dims: list[str | None] = [d if isinstance(d, str) else None for d in inputs[0].shape]
@@ -192,5 +241,20 @@ class OnnxSegmenter(_ModelSegmenter):
         return s
 
     def _run(self, x: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
-        out = self._session_for(tuple(x.shape)).run(None, {self.input_name: x})[0]
-        return np.asarray(out, dtype=np.float32)
+        out = np.asarray(
+            self._session_for(tuple(x.shape)).run(None, {self.input_name: x})[0], dtype=np.float32
+        )
+        if self.label_map is not None and not _is_softmax(out):
+            out = _softmax(out)
+        return out
+
+
+def _is_softmax(out: npt.NDArray[np.float32]) -> bool:
+    """Non-negative and summing to 1 over axis 1 (checked on a sparse grid of pixels)."""
+    sample = out[:, :, ::7, ::7]
+    return bool(sample.min() >= 0.0 and np.abs(sample.sum(axis=1) - 1.0).max() < 1e-3)
+
+
+def _softmax(logits: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
+    e = np.exp(logits - logits.max(axis=1, keepdims=True))
+    return np.asarray(e / e.sum(axis=1, keepdims=True), dtype=np.float32)

@@ -48,7 +48,8 @@ def make_segmenter(cfg: SegmentationConfig, **kwargs: Any) -> Segmenter:
     `model_path` may name another model folder), "segformer" (a `save_pretrained` folder in
     `model_path`),
     "onnx" (an .onnx file, or a folder holding model.onnx, in `model_path`). Threads come from
-    `cfg.threads`.
+    `cfg.threads`. A model trained on another label set needs a label map: `cfg.label_map`, or
+    `label_map.toml` in the model's folder (see `safeland.segmentation.label_map`).
 
     Raises:
         SegmentationError: unknown backend, missing model path, or a model that cannot be loaded.
@@ -74,7 +75,7 @@ def _model(cfg: SegmentationConfig, **_: Any) -> Segmenter:
     from safeland.segmentation.backends import OnnxSegmenter, shipped_model_dir
 
     folder = Path(cfg.model_path) if cfg.model_path else shipped_model_dir()
-    return OnnxSegmenter(folder, threads=cfg.threads)
+    return OnnxSegmenter(folder, threads=cfg.threads, label_map=cfg.label_map or None)
 
 
 def _from_path(cfg: SegmentationConfig, **_: Any) -> Segmenter:
@@ -82,9 +83,10 @@ def _from_path(cfg: SegmentationConfig, **_: Any) -> Segmenter:
 
     if not cfg.model_path:
         raise SegmentationError(f"segmentation.model_path: the {cfg.backend} backend needs a model")
+    label_map = cfg.label_map or None
     if cfg.backend == "segformer":
-        return SegformerSegmenter(cfg.model_path, threads=cfg.threads)
-    return OnnxSegmenter(cfg.model_path, threads=cfg.threads)
+        return SegformerSegmenter(cfg.model_path, threads=cfg.threads, label_map=label_map)
+    return OnnxSegmenter(cfg.model_path, threads=cfg.threads, label_map=label_map)
 
 
 register_backend("truth", _truth)

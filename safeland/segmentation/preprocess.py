@@ -87,7 +87,8 @@ class Preprocessing:
         if num_labels != NUM_CLASSES:
             raise SegmentationError(
                 f"{who}: model has {num_labels} labels; SafeLand needs the {NUM_CLASSES} unified "
-                f"classes ({', '.join(CLASS_NAMES[:3])}, ...)"
+                f"classes ({', '.join(CLASS_NAMES[:3])}, ...) or a label map "
+                "(label_map.toml in the model folder, --label-map, segmentation.label_map)"
             )
         if tuple(self.class_names) != CLASS_NAMES:
             raise SegmentationError(
