@@ -31,18 +31,28 @@ class LabelledImage:
     labels: npt.NDArray[np.uint8]
 
 
+def _check_has_labels(seq: Path) -> None:
+    if (seq / "images").is_dir() and not (seq / "labels").is_dir():
+        raise SegmentationError(f"{seq}: has images/ but no labels/ folder (labels/NAME.png)")
+
+
 def find_sequences(root: str | Path) -> list[Path]:
     """`root` itself when it holds `images/`, else its sub-folders that do (sorted).
 
     Raises:
-        SegmentationError: no such folder, or no labelled sequence in it.
+        SegmentationError: no such folder, no labelled sequence in it, or a sequence with
+            images but no labels folder.
     """
     r = Path(root)
     if not r.is_dir():
         raise SegmentationError(f"{r}: no such folder")
-    if (r / "images").is_dir() and (r / "labels").is_dir():
+    _check_has_labels(r)
+    if (r / "images").is_dir():
         return [r]
-    seqs = sorted(p for p in r.iterdir() if (p / "images").is_dir() and (p / "labels").is_dir())
+    subs = sorted(p for p in r.iterdir() if p.is_dir())
+    for p in subs:
+        _check_has_labels(p)
+    seqs = [p for p in subs if (p / "images").is_dir() and (p / "labels").is_dir()]
     if not seqs:
         raise SegmentationError(
             f"{r}: no labelled sequence (expected */images/*.jpg, */labels/*.png)"
@@ -51,14 +61,22 @@ def find_sequences(root: str | Path) -> list[Path]:
 
 
 def find_pairs(seq: Path) -> list[tuple[Path, Path]]:
-    """(image, label) paths of one sequence, matched by stem; images without a label are skipped."""
+    """(image, label) paths of one sequence, matched by stem.
+
+    Raises:
+        SegmentationError: an image without its label (scores over a silently smaller set would
+            mislead), or a sequence without any image.
+    """
     pairs = []
     for img in sorted((seq / "images").iterdir()):
         if img.suffix.lower() not in (".jpg", ".jpeg", ".png"):
             continue
         lab = seq / "labels" / (img.stem + ".png")
-        if lab.is_file():
-            pairs.append((img, lab))
+        if not lab.is_file():
+            raise SegmentationError(f"{img}: no label (expected {lab})")
+        pairs.append((img, lab))
+    if not pairs:
+        raise SegmentationError(f"{seq / 'images'}: no image (.jpg, .jpeg, .png)")
     return pairs
 
 
@@ -66,26 +84,36 @@ def load_pair(image_path: Path, label_path: Path, dataset: str | None = None) ->
     """Read one pair and map its labels onto the unified classes (same size as the image).
 
     Raises:
-        SegmentationError: unreadable file, or a label image that is not single-channel.
+        SegmentationError: a file that does not decode, a label image that is not single-channel
+            or not the image's size.
     """
     ds = dataset or dataset_of(image_path.parent.parent.name)
-    img = cv2.imread(str(image_path), cv2.IMREAD_COLOR)
-    if img is None:
-        raise SegmentationError(f"{image_path}: cannot read image")
-    lab = cv2.imread(str(label_path), cv2.IMREAD_UNCHANGED)
-    if lab is None:
-        raise SegmentationError(f"{label_path}: cannot read label image")
+    img = _decode(image_path, cv2.IMREAD_COLOR, "image")
+    lab = _decode(label_path, cv2.IMREAD_UNCHANGED, "label image")
     if lab.ndim != 2:
         raise SegmentationError(f"{label_path}: label image must be single-channel class indices")
-    ids = map_labels(np.asarray(lab, dtype=np.uint8), ds)
-    if ids.shape != img.shape[:2]:
-        # a label of another size than its image: nearest-neighbour to the image
-        ids = np.asarray(
-            cv2.resize(ids, (img.shape[1], img.shape[0]), interpolation=cv2.INTER_NEAREST),
-            dtype=np.uint8,
+    if lab.shape != img.shape[:2]:
+        raise SegmentationError(
+            f"{label_path}: labels are {lab.shape[1]}x{lab.shape[0]}, "
+            f"the image is {img.shape[1]}x{img.shape[0]}"
         )
+    if lab.dtype != np.uint8:
+        raise SegmentationError(f"{label_path}: label image must be 8-bit class indices")
+    ids = map_labels(np.asarray(lab, dtype=np.uint8), ds)
     name = f"{image_path.parent.parent.name}/{image_path.stem}"
     return LabelledImage(name, np.asarray(img, dtype=np.uint8), ids)
+
+
+def _decode(path: Path, flags: int, what: str) -> npt.NDArray[np.generic]:
+    """Decode from the file's bytes (cv2.imread logs to stderr and half-decodes a cut JPEG)."""
+    try:
+        data = np.fromfile(path, dtype=np.uint8)
+    except OSError as err:
+        raise SegmentationError(f"{path}: cannot read {what} ({err.strerror or err})") from err
+    out = cv2.imdecode(data, flags) if data.size else None
+    if out is None:
+        raise SegmentationError(f"{path}: {what} does not decode (not a JPEG / PNG, or cut short)")
+    return np.asarray(out)
 
 
 def iter_folder(root: str | Path) -> Iterator[LabelledImage]:
