@@ -88,3 +88,18 @@ def test_cancel_stops_the_loop_and_its_reader(dense_flight: Path) -> None:
         loop.close()
     assert seen == 3 and loop.frames == 3
     assert not loop._prefetch._thread.is_alive()
+
+
+def test_a_segmenter_the_recording_cannot_feed_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from safeland.cli.main import main
+
+    path = tmp_path / "no_truth.mcap"
+    with Recorder(path) as rec:
+        for f in flight_frames(n=3):
+            rec.write_frame(f, write_truth=False)
+    for mode, words in (("truth", "no simulator truth"), ("recorded", "no recorded segmentation")):
+        assert main(["process", "--no-progress", str(path), "--segmenter", mode]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and str(path) in err and words in err
