@@ -16,14 +16,15 @@ from typing import Any
 import viser
 
 from safeland.core.errors import ConfigError
-from webui.gate import OperatorGate
+from webui import guard
+from webui.gate import OperatorGate, check_pin_strength
 from webui.operator_cmds import Abort, ClearOverride, Pause, Resume, SelectSpot
 from webui.panels import Panels
 from webui.scene import SceneLayers
 from webui.session import DemoSettings, NewLanding, OperatorRequest, SnapshotSource, UnlockEvent
 from webui.snapshot import Snapshot
 
-__all__ = ["GroundStation", "check_bind_host", "check_port_free", "is_loopback"]
+__all__ = ["GroundStation", "check_bind_host", "check_port_free", "is_loopback", "remote_address"]
 
 
 def is_loopback(host: str) -> bool:
@@ -51,6 +52,28 @@ def check_bind_host(host: str, pin: str) -> None:
             f"--host {host} is not a loopback address: set --operator-pin PIN "
             "(or SAFELAND_OPERATOR_PIN) before serving the page beyond this machine"
         )
+    if not is_loopback(host):
+        check_pin_strength(pin)
+
+
+def remote_address(server: viser.ViserServer, client_id: int, *, behind_proxy: bool) -> str:
+    """The remote IP of a connected client ("" when unknown).
+
+    viser does not expose it, so this reads the websocket connection viser keeps per client.
+    Behind a reverse proxy every client comes from the proxy: the proxy's X-Real-IP (set by
+    `deploy/nginx.conf`, which overwrites whatever the client sent) is used instead.
+    """
+    ws = getattr(server, "_websock_server", None)
+    conn = getattr(ws, "_live_connections", {}).get(client_id)
+    if conn is None:
+        return ""
+    if behind_proxy:
+        request = getattr(conn, "request", None)
+        real = "" if request is None else str(request.headers.get("X-Real-IP", "")).strip()
+        if real:
+            return real
+    addr = getattr(conn, "remote_address", None)
+    return str(addr[0]) if isinstance(addr, tuple) and addr else ""
 
 
 def check_port_free(host: str, port: int) -> None:
@@ -84,11 +107,94 @@ class _ClientControls:
         self.station = station
         self.client = client
         self.client_id = client.client_id
+        self.address = remote_address(
+            station.server, client.client_id, behind_proxy=station.behind_proxy
+        )
+        station.gate.bind_address(client.client_id, self.address)
         self.handles: list[Any] = []
         self.pick_armed = False
         self.pick_button: Any = None
         self.status: Any = None
+        self.show_people: Any = None
+        self._build_session_controls()
         self._build_locked()
+
+    def _refuse(self, what: str) -> None:
+        """A session control used by a client that has not unlocked: say so, log it."""
+        if self.status is not None:
+            self.status.content = f"Locked: unlock to use {what}."
+        self.station.source.commands.put(
+            UnlockEvent(self.client_id, False, f"{what} refused: not unlocked")
+        )
+
+    def _build_session_controls(self) -> None:
+        """Per-client controls that change the session for everyone, checked on each use."""
+        st = self.station
+        gui = self.client.gui
+        with st.gui_lock, st.view_folder:
+            show = gui.add_checkbox("Show people (truth)", initial_value=st.layers.show_people)
+        self.show_people = show
+
+        @show.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client_id != self.client_id:
+                return
+            if not st.may_change_session(self.client_id):
+                show.value = st.layers.show_people  # type: ignore[misc]  # put it back
+                self._refuse("Show people")
+                return
+            st.set_show_people(bool(show.value))
+            for other in st.controls():
+                if other is not self and other.show_people is not None:
+                    other.show_people.value = bool(show.value)
+
+        choices = st.demo_choices
+        if choices is None or st.demo_folder is None:
+            return
+        s0: DemoSettings = getattr(st.source, "settings", DemoSettings())
+        with st.gui_lock, st.demo_folder:
+            seg = gui.add_dropdown(
+                "Segmenter",
+                choices["segmenter"],
+                initial_value=s0.segmenter
+                if s0.segmenter in choices["segmenter"]
+                else choices["segmenter"][0],
+            )
+            scene = gui.add_dropdown(
+                "Scene",
+                choices["scene"],
+                initial_value=s0.scene if s0.scene in choices["scene"] else choices["scene"][0],
+            )
+            people = gui.add_slider("People", min=0, max=10, step=1, initial_value=s0.people)
+            seed = gui.add_number("Seed", initial_value=s0.seed, min=0, max=2**31 - 1, step=1)
+            new = gui.add_button("New landing", icon=viser.Icon.PLANE_DEPARTURE)
+        self.demo_handles = [seg, scene, people, seed, new]
+
+        @new.on_click
+        def _(event: viser.GuiEvent) -> None:
+            if event.client_id != self.client_id:
+                return
+            if not st.may_change_session(self.client_id):
+                self._refuse("New landing")
+                return
+            try:
+                settings = DemoSettings(
+                    seed=int(seed.value),
+                    scene=str(scene.value),
+                    people=int(people.value),
+                    segmenter=str(seg.value),
+                )
+            except (TypeError, ValueError):
+                return
+            if (
+                settings.scene not in choices["scene"]
+                or settings.segmenter not in choices["segmenter"]
+                or not 0 <= settings.people <= 10
+                or not 0 <= settings.seed <= 2**31 - 1
+            ):
+                return  # a forged value the page never offers
+            st.panels.reset_series()
+            st.source.commands.put(NewLanding(settings, client_id=self.client_id))
 
     def _clear(self) -> None:
         for h in self.handles:
@@ -110,8 +216,16 @@ class _ClientControls:
         def _(event: viser.GuiEvent) -> None:
             if event.client_id != self.client_id:
                 return
-            result = self.station.gate.try_unlock(event.client_id, pin.value)
-            self.station.source.commands.put(UnlockEvent(event.client_id, result.ok, result.reason))
+            result = self.station.gate.try_unlock(event.client_id, str(pin.value)[:256])
+            self.station.source.commands.put(
+                UnlockEvent(
+                    event.client_id,
+                    result.ok,
+                    result.reason,
+                    alert=result.alert,
+                    address=self.address,
+                )
+            )
             if result.ok:
                 self._build_unlocked()
             else:
@@ -177,10 +291,15 @@ class GroundStation:
         demo_choices: dict[str, tuple[str, ...]] | None = None,
         max_draw_hz: float = 20.0,
         extra_controls: Callable[[viser.ViserServer], Any] | None = None,
+        behind_proxy: bool = False,
     ) -> None:
         self.source = source
         self.gate = gate
+        self.behind_proxy = behind_proxy
+        if not is_loopback(host):
+            gate.check_remote_strength()
         check_port_free(host, port)
+        guard.install()
         self.server = viser.ViserServer(host=host, port=port, label="SafeLand", verbose=False)
         if port and self.server.get_port() != port:  # taken between the check and the bind
             self.server.stop()
@@ -210,16 +329,21 @@ class GroundStation:
         self.draw_count = 0
         self.draw_wall_s: list[float] = []
         self._draw_hz = 0.0
-        with self.server.gui.add_folder("View", expand_by_default=False):
-            people = self.server.gui.add_checkbox("Show people (truth)", initial_value=True)
+        self.demo_choices = demo_choices if source.mode == "demo" else None
+        self.view_folder = self.server.gui.add_folder("View", expand_by_default=False)
+        self.demo_folder: Any = None
+        if self.operator_folder is None:
+            # a replay changes no flight and is served on loopback only: one shared control.
+            # Elsewhere every control that changes what others see is built per client.
+            with self.view_folder:
+                people = self.server.gui.add_checkbox("Show people (truth)", initial_value=True)
 
-        @people.on_update
-        def _(_: viser.GuiEvent) -> None:
-            self.layers.show_people = bool(people.value)
-            self.panels.map2d.show_people = bool(people.value)
+            @people.on_update
+            def _(_: viser.GuiEvent) -> None:
+                self.set_show_people(bool(people.value))
 
-        if source.mode == "demo" and demo_choices is not None:
-            self._demo_controls(demo_choices)
+        elif self.demo_choices is not None:
+            self.demo_folder = self.server.gui.add_folder("Demo", expand_by_default=True)
         if self.operator_folder is not None:
             self.server.on_client_connect(self._on_connect)
             self.server.on_client_disconnect(self._on_disconnect)
@@ -229,37 +353,17 @@ class GroundStation:
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
 
     # -- controls -----------------------------------------------------------------------------
-    def _demo_controls(self, choices: dict[str, tuple[str, ...]]) -> None:
-        gui = self.server.gui
-        s0: DemoSettings = getattr(self.source, "settings", DemoSettings())
-        with gui.add_folder("Demo", expand_by_default=True):
-            seg = gui.add_dropdown(
-                "Segmenter",
-                choices["segmenter"],
-                initial_value=s0.segmenter
-                if s0.segmenter in choices["segmenter"]
-                else choices["segmenter"][0],
-            )
-            scene = gui.add_dropdown(
-                "Scene",
-                choices["scene"],
-                initial_value=s0.scene if s0.scene in choices["scene"] else choices["scene"][0],
-            )
-            people = gui.add_slider("People", min=0, max=10, step=1, initial_value=s0.people)
-            seed = gui.add_number("Seed", initial_value=s0.seed, min=0, max=2**31 - 1, step=1)
-            new = gui.add_button("New landing", icon=viser.Icon.PLANE_DEPARTURE)
+    def set_show_people(self, show: bool) -> None:
+        """Draw the simulator-truth people (3D and map) or not; the same for every viewer."""
+        self.layers.show_people = show
+        map2d = getattr(self.panels, "map2d", None)
+        if map2d is not None:
+            map2d.show_people = show
 
-        @new.on_click
-        def _(event: viser.GuiEvent) -> None:
-            settings = DemoSettings(
-                seed=int(seed.value),
-                scene=str(scene.value),
-                people=int(people.value),
-                segmenter=str(seg.value),
-            )
-            self.panels.reset_series()
-            cid = -1 if event.client_id is None else int(event.client_id)
-            self.source.commands.put(NewLanding(settings, client_id=cid))
+    def may_change_session(self, client_id: int) -> bool:
+        """Whether this client may change what every viewer sees (New landing, Show people):
+        an unlocked operator, or anyone when operator control is off (loopback without a PIN)."""
+        return not self.gate.enabled or self.gate.is_unlocked(client_id)
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
         controls = _ClientControls(self, client)
@@ -307,6 +411,11 @@ class GroundStation:
         if host in ("0.0.0.0", "::", ""):
             host = "127.0.0.1"
         return f"http://{host}:{self.port}/"
+
+    def controls(self) -> list[_ClientControls]:
+        """The per-client controls of the connected browsers."""
+        with self._lock:
+            return list(self._clients.values())
 
     def client_ids(self) -> list[int]:
         """Connected browsers."""

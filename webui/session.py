@@ -110,11 +110,14 @@ class OperatorRequest:
 
 @dataclass(frozen=True, slots=True)
 class UnlockEvent:
-    """Request: log an unlock attempt (the gate already decided)."""
+    """Request: log an unlock attempt (the gate already decided); `alert` for repeated failures
+    goes to every viewer's event log and the recording."""
 
     client_id: int
     ok: bool
     reason: str
+    alert: str = ""
+    address: str = ""
 
 
 class _IntrusionClock(DecisionScorer):
@@ -419,9 +422,38 @@ class Session:
                 kind, f"client {req.client_id}: {req.reason}", client=req.client_id
             )
             self.operator_log.append(line)
+            if req.alert:
+                self._alert(req)
         elif isinstance(req, NewLanding):
+            # a browser (client id >= 0) must have unlocked; -1 is this process (tools, tests)
+            if (
+                req.client_id >= 0
+                and self.gate.enabled
+                and not self.gate.is_unlocked(req.client_id)
+            ):
+                line = self._log_line(
+                    "refused",
+                    f"refused NewLanding from client {req.client_id}: not unlocked",
+                    client=req.client_id,
+                    command="NewLanding",
+                )
+                self.operator_log.append(line)
+                return
             self.settings = req.settings
             self._new_landing()
+
+    def _alert(self, req: UnlockEvent) -> None:
+        """Repeated wrong PINs: a line in the shared event log and an "alert" event recorded."""
+        text = f"ALERT: {req.alert}"
+        line = self._log_line("alert", text, client=req.client_id, address=req.address)
+        self.operator_log.append(line)
+        if self.recorder is None:
+            return
+        data = {"client": str(req.client_id), "address": req.address}
+        try:
+            self.recorder.write_event(Event(int(round(self._t_s * 1e9)), "alert", text, data))
+        except SafelandError as err:
+            self._log_line("error", f"recorder: {err}")
 
     def _record_operator(self, client_id: int, cmd: Any, *, accepted: bool) -> None:
         rec = self.recorder

@@ -9,27 +9,89 @@ from safeland.core.classes import PALETTE_RGB, UNKNOWN, Cls, colorize
 from safeland.core.errors import ConfigError
 from safeland.core.mapping import known_bounds
 from webui.app import check_bind_host, is_loopback
-from webui.gate import OperatorGate, generate_pin
+from webui.gate import OperatorGate, check_pin_strength, generate_pin, pin_entropy_bits
 from webui.scene import grid_segments, map_rgba, ring_segments
 
 
+class _Clock:
+    def __init__(self) -> None:
+        self.t = 1000.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
 def test_gate_unlocks_only_with_the_pin_and_per_client() -> None:
-    gate = OperatorGate("2468")
+    clock = _Clock()
+    gate = OperatorGate("2468", clock=clock)
     assert not gate.try_unlock(1, "1111").ok
     assert not gate.is_unlocked(1)
+    clock.t += 1.0  # the back-off after a wrong PIN
     assert gate.try_unlock(1, " 2468 ").ok
     assert gate.is_unlocked(1) and not gate.is_unlocked(2)
     gate.forget(1)
     assert not gate.is_unlocked(1)
 
 
-def test_gate_locks_out_after_repeated_failures() -> None:
-    gate = OperatorGate("2468", max_failures=3, lockout_s=60.0)
-    for _ in range(3):
-        assert not gate.try_unlock(5, "0000").ok
-    r = gate.try_unlock(5, "2468")
-    assert not r.ok and "too many" in r.reason
-    assert gate.try_unlock(6, "2468").ok  # another client is not affected
+def test_gate_backs_off_per_address_and_reconnecting_does_not_reset_it() -> None:
+    # was: 3 failures locked one client id out for 60 s, and a reconnect (a new id) was free
+    clock = _Clock()
+    gate = OperatorGate("2468", base_backoff_s=1.0, max_backoff_s=8.0, clock=clock)
+    gate.bind_address(5, "10.0.0.9")
+    assert not gate.try_unlock(5, "0000").ok
+    r = gate.try_unlock(5, "2468")  # the right PIN during the wait: refused, not compared
+    assert not r.ok and "retry in" in r.reason and r.retry_after_s == 1.0
+    gate.forget(5)  # disconnect ...
+    gate.bind_address(6, "10.0.0.9")  # ... and reconnect: same address, same wait
+    assert not gate.try_unlock(6, "2468").ok
+    waits = []
+    for _ in range(5):
+        clock.t += 100.0
+        waits.append(gate.try_unlock(6, "1111").retry_after_s)
+    assert waits == [2.0, 4.0, 8.0, 8.0, 8.0]  # doubles, capped
+    assert gate.try_unlock(7, "2468", address="10.0.0.10").ok  # another address is not affected
+    clock.t += 8.0
+    assert gate.try_unlock(6, "2468").ok and gate.failures_of("10.0.0.9") == 0
+
+
+def test_gate_global_budget_holds_against_many_addresses() -> None:
+    clock = _Clock()
+    gate = OperatorGate("2468", global_per_minute=10, clock=clock)
+    checked = 0
+    for step in range(60 * 32):  # 32 guesses a second for a minute, from 20 addresses
+        clock.t += 1 / 32
+        before = gate.failures_total
+        gate.try_unlock(step, f"{step:04d}"[-4:] if step % 97 else "0000", address=f"h{step % 20}")
+        checked += gate.failures_total - before
+    assert checked <= 10  # the issue: 20 parallel connections checked 100 PINs in 0.39 s
+    r = gate.try_unlock(9999, "2468", address="operator")
+    assert not r.ok and "this server" in r.reason  # the budget is global (the price of it)
+    clock.t += 61.0
+    assert gate.try_unlock(9999, "2468", address="operator").ok
+
+
+def test_gate_raises_an_alert_every_few_failures() -> None:
+    clock = _Clock()
+    gate = OperatorGate("2468", alert_every=3, clock=clock)
+    alerts = []
+    for k in range(7):
+        clock.t += 1000.0
+        alerts.append(gate.try_unlock(k, "0", address="x").alert)
+    assert [bool(a) for a in alerts] == [False, False, True, False, False, True, False]
+    assert "6 wrong operator PINs" in alerts[5]
+
+
+def test_pin_strength_beyond_loopback() -> None:
+    for weak in ("1", "123456", "1234567", "11111111111111", "12121212121212", "abcdefgh"):
+        with pytest.raises(ConfigError, match="40 bits"):
+            check_pin_strength(weak)
+    for strong in ("8215339077412", "8215-3390-7741", "correct horse battery", "Tr0ub4dor&3x"):
+        check_pin_strength(strong)
+    assert 39.8 < pin_entropy_bits("821533907741") < 40  # 12 digits: just short
+    with pytest.raises(ConfigError, match="40 bits"):
+        check_bind_host("0.0.0.0", "1")  # the issue: a PIN of 1 was accepted for 0.0.0.0
+    check_bind_host("0.0.0.0", "correct horse battery")
+    check_bind_host("127.0.0.1", "1")  # loopback: any PIN
 
 
 def test_empty_pin_unlocks_nobody() -> None:
@@ -55,7 +117,9 @@ def test_non_loopback_host_needs_a_pin(host: str) -> None:
     assert not is_loopback(host)
     with pytest.raises(ConfigError, match="operator-pin"):
         check_bind_host(host, "")
-    check_bind_host(host, "1234")
+    with pytest.raises(ConfigError, match="40 bits"):  # was accepted: a PIN must be strong here
+        check_bind_host(host, "1234")
+    check_bind_host(host, "8215-3390-7741")
 
 
 def test_map_rgba_exact_class_colours_north_up() -> None:
