@@ -29,12 +29,17 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
-from safeland.analysis.metrics import Intrusion, flight_metrics
+from safeland.analysis.load import iter_grids, load_flight_streams
+from safeland.analysis.metrics import FlightMetrics, Intrusion, flight_metrics
+from safeland.analysis.streams import FlightStreams, StateSample
 from safeland.core.classes import CLASS_NAMES, PALETTE_RGB, UNKNOWN
 from safeland.core.config import SafelandConfig
 from safeland.core.errors import RecordingError, SafelandWarning
 from safeland.core.geometry import quat_from_rot
+from safeland.core.pipeline import Frame
+from safeland.recording.reader import open_flight
 
 __all__ = ["export_rerun"]
 
@@ -51,6 +56,135 @@ def _intrusion_text(intr: Intrusion) -> str:
     return f"intrusion: response {intr.response}, latency_s {lat}, pre_empted: {pre}"
 
 
+class _Timeline:
+    """One recording stream and the flight's clock (`flight_time` from its start, `stamp`)."""
+
+    def __init__(self, rr: Any, rec: Any, start_ns: int) -> None:
+        self.rr, self.rec, self.start_ns = rr, rec, start_ns
+
+    def at(self, stamp_ns: int) -> None:
+        self.rec.set_time("flight_time", duration=(int(stamp_ns) - self.start_ns) / 1e9)
+        self.rec.set_time("stamp", timestamp=np.datetime64(int(stamp_ns), "ns"))
+
+    def statics(self, streams: FlightStreams) -> None:
+        """The class palette, the world frame and the whole path."""
+        rr, rec = self.rr, self.rec
+        labels = [
+            rr.AnnotationInfo(id=i, label=n, color=tuple(int(v) for v in PALETTE_RGB[i]))
+            for i, n in enumerate(CLASS_NAMES)
+        ] + [rr.AnnotationInfo(id=UNKNOWN, label="unknown", color=(40, 40, 46))]
+        rec.log("/", rr.AnnotationContext(labels), static=True)
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        if len(streams.track_ns):
+            rec.log(
+                "world/path",
+                rr.LineStrips3D([streams.track_xyz_m], colors=[(20, 20, 20)], radii=[0.05]),
+                static=True,
+            )
+
+    def frame(self, fr: Frame, *, first: bool) -> None:
+        """Pose, camera (mount once), image, segmentation, truth people and AGL of one frame."""
+        rr, rec = self.rr, self.rec
+        self.at(fr.stamp_ns)
+        rec.log(
+            "world/drone",
+            rr.Transform3D(
+                translation=fr.T_world_body[:3, 3],
+                quaternion=rr.Quaternion(xyzw=_quat_xyzw(fr.T_world_body[:3, :3])),
+            ),
+        )
+        if first:
+            T_bc = np.asarray(fr.T_body_cam)
+            rec.log(
+                "world/drone/camera",
+                rr.Transform3D(
+                    translation=T_bc[:3, 3], quaternion=rr.Quaternion(xyzw=_quat_xyzw(T_bc[:3, :3]))
+                ),
+                static=True,
+            )
+        cam = fr.camera
+        rec.log(
+            "world/drone/camera",
+            rr.Pinhole(
+                image_from_camera=cam.K,
+                resolution=[cam.width_px, cam.height_px],
+                camera_xyz=rr.ViewCoordinates.RDF,
+                image_plane_distance=2.0,
+            ),
+        )
+        if fr.image is not None:
+            rec.log(
+                "world/drone/camera",
+                rr.Image(fr.image, color_model="BGR").compress(jpeg_quality=80),
+            )
+        if fr.softmax is not None:
+            ids = np.asarray(fr.softmax.argmax(axis=0), dtype=np.uint8)
+            ids[fr.softmax.max(axis=0) <= 0] = UNKNOWN
+            rec.log("segmentation", rr.SegmentationImage(ids))
+        if fr.people_xy_m is not None:
+            xy = np.asarray(fr.people_xy_m, dtype=np.float64).reshape(-1, 2)
+            z = fr.xyz_m[2] - fr.agl_m
+            pts = np.column_stack([xy, np.full(len(xy), z + 0.9)])
+            rec.log("world/people", rr.Points3D(pts, radii=0.3, colors=[(230, 30, 30)]))
+        rec.log("metrics/agl_m", rr.Scalars(fr.agl_m))
+
+    def states(self, streams: FlightStreams, r_safe_m: float) -> int:
+        """Phase changes and the spots of every state; returns how many states."""
+        rr, rec = self.rr, self.rec
+        last_phase = None
+        for st in streams.states:
+            self.at(st.stamp_ns)
+            if st.phase != last_phase:
+                rec.log("phase", rr.TextLog(st.phase, level="INFO"))
+                last_phase = st.phase
+            if st.perceived or st.selected_xy_m is not None:
+                self._spots(streams, st, r_safe_m)
+        return len(streams.states)
+
+    def _spots(self, streams: FlightStreams, st: StateSample, r_safe_m: float) -> None:
+        rr, rec = self.rr, self.rec
+        z = streams.agl_at(st.stamp_ns)
+        z0 = 0.0
+        if len(streams.track_ns):
+            i = int(np.searchsorted(streams.track_ns, st.stamp_ns, side="right")) - 1
+            z0 = float(streams.track_xyz_m[max(i, 0), 2]) - (z if np.isfinite(z) else 0.0)
+        if st.selected_xy_m is not None:
+            rec.log(
+                "world/spots/selected",
+                rr.Points3D(
+                    [[*st.selected_xy_m, z0 + 0.05]], radii=r_safe_m, colors=[(30, 220, 60)]
+                ),
+            )
+        else:
+            rec.log("world/spots/selected", rr.Clear(recursive=False))
+        if st.candidates_xy_m:
+            c = np.asarray(st.candidates_xy_m, dtype=np.float64)
+            rec.log(
+                "world/spots/candidates",
+                rr.Points3D(
+                    np.column_stack([c[:, :2], np.full(len(c), z0 + 0.02)]),
+                    radii=np.maximum(c[:, 2], 0.1),
+                    colors=[(255, 215, 0)],
+                ),
+            )
+
+    def events(self, streams: FlightStreams, metrics: FlightMetrics) -> tuple[int, int]:
+        """Events, intrusions (at their entry) and latencies (at the response); the counts."""
+        rr, rec = self.rr, self.rec
+        levels = {"pause": "WARN", "abort": "ERROR", "reroute": "WARN", "watchdog": "WARN"}
+        for e in streams.events:
+            self.at(e.stamp_ns)
+            text = f"{e.kind}: {e.reason}" if e.reason else e.kind
+            rec.log("events", rr.TextLog(text, level=levels.get(e.kind, "INFO")))
+        for intr in metrics.intrusions:
+            self.at(intr.entry_ns)
+            rec.log("intrusions", rr.TextLog(_intrusion_text(intr), level="WARN"))
+            if intr.response_ns is not None and intr.latency_s is not None:
+                self.at(intr.response_ns)
+                rec.log("metrics/latency_s", rr.Scalars(intr.latency_s))
+        return len(streams.events), len(metrics.intrusions)
+
+
 def export_rerun(
     path: str | Path,
     out: str | Path,
@@ -65,9 +199,6 @@ def export_rerun(
     """
     import rerun as rr
 
-    from safeland.analysis.load import iter_grids, load_flight_streams
-    from safeland.recording.reader import open_flight
-
     cfg = config or SafelandConfig()
     p, out_p = Path(path), Path(out)
     # metrics first (it validates the input with one clear line)
@@ -80,136 +211,32 @@ def export_rerun(
         raise RecordingError(f"{out_p}: cannot write ({err.strerror or err})") from err
     rec = rr.RecordingStream("safeland", recording_id=p.stem, send_properties=False)
     rec.save(str(out_p))
-    counts = {"frames": 0, "grids": 0, "states": 0, "events": 0, "intrusions": 0}
-    start = streams.start_ns
-
-    def at(stamp_ns: int) -> None:
-        rec.set_time("flight_time", duration=(int(stamp_ns) - start) / 1e9)
-        rec.set_time("stamp", timestamp=np.datetime64(int(stamp_ns), "ns"))
-
-    labels = [
-        rr.AnnotationInfo(id=i, label=n, color=tuple(int(v) for v in PALETTE_RGB[i]))
-        for i, n in enumerate(CLASS_NAMES)
-    ] + [rr.AnnotationInfo(id=UNKNOWN, label="unknown", color=(40, 40, 46))]
-    rec.log("/", rr.AnnotationContext(labels), static=True)
-    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    if len(streams.track_ns):
-        rec.log(
-            "world/path",
-            rr.LineStrips3D([streams.track_xyz_m], colors=[(20, 20, 20)], radii=[0.05]),
-            static=True,
-        )
+    tl = _Timeline(rr, rec, streams.start_ns)
+    tl.statics(streams)
+    counts = {"frames": 0, "grids": 0}
     with warnings.catch_warnings():
         # the same reader warnings were collected into `streams.problems` above
         warnings.simplefilter("ignore", SafelandWarning)
         flight = open_flight(p, config=cfg, require=())
     with flight:
-        bar: Any = None
-        if progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=flight.camera_count, desc="export-rerun", unit="frame", leave=False)
-        cam_logged = None
+        bar = tqdm(
+            total=flight.camera_count,
+            desc="export-rerun",
+            unit="frame",
+            leave=False,
+            disable=not progress,
+        )
         for fr in flight.frames(images=True, truth=False, segmentation=True):
-            at(fr.stamp_ns)
-            rec.log(
-                "world/drone",
-                rr.Transform3D(
-                    translation=fr.T_world_body[:3, 3],
-                    quaternion=rr.Quaternion(xyzw=_quat_xyzw(fr.T_world_body[:3, :3])),
-                ),
-            )
-            if cam_logged is None:
-                T_bc = np.asarray(fr.T_body_cam)
-                rec.log(
-                    "world/drone/camera",
-                    rr.Transform3D(
-                        translation=T_bc[:3, 3],
-                        quaternion=rr.Quaternion(xyzw=_quat_xyzw(T_bc[:3, :3])),
-                    ),
-                    static=True,
-                )
-                cam_logged = True
-            cam = fr.camera
-            rec.log(
-                "world/drone/camera",
-                rr.Pinhole(
-                    image_from_camera=cam.K,
-                    resolution=[cam.width_px, cam.height_px],
-                    camera_xyz=rr.ViewCoordinates.RDF,
-                    image_plane_distance=2.0,
-                ),
-            )
-            if fr.image is not None:
-                rec.log(
-                    "world/drone/camera",
-                    rr.Image(fr.image, color_model="BGR").compress(jpeg_quality=80),
-                )
-            if fr.softmax is not None:
-                ids = np.asarray(fr.softmax.argmax(axis=0), dtype=np.uint8)
-                ids[fr.softmax.max(axis=0) <= 0] = UNKNOWN
-                rec.log("segmentation", rr.SegmentationImage(ids))
-            if fr.people_xy_m is not None:
-                xy = np.asarray(fr.people_xy_m, dtype=np.float64).reshape(-1, 2)
-                z = fr.xyz_m[2] - fr.agl_m
-                pts = np.column_stack([xy, np.full(len(xy), z + 0.9)])
-                rec.log("world/people", rr.Points3D(pts, radii=0.3, colors=[(230, 30, 30)]))
-            rec.log("metrics/agl_m", rr.Scalars(fr.agl_m))
+            tl.frame(fr, first=counts["frames"] == 0)
             counts["frames"] += 1
-            if bar is not None:
-                bar.update(1)
-        if bar is not None:
-            bar.close()
+            bar.update(1)
+        bar.close()
     for g in iter_grids(p):
-        at(g.stamp_ns)
+        tl.at(g.stamp_ns)
         rec.log("map", rr.SegmentationImage(np.ascontiguousarray(g.classes[::-1])))
         counts["grids"] += 1
-    last_phase = None
-    r_safe = cfg.spots.r_safe_m
-    for st in streams.states:
-        at(st.stamp_ns)
-        if st.phase != last_phase:
-            rec.log("phase", rr.TextLog(st.phase, level="INFO"))
-            last_phase = st.phase
-        if st.perceived or st.selected_xy_m is not None:
-            z = streams.agl_at(st.stamp_ns)
-            z0 = 0.0
-            if len(streams.track_ns):
-                i = int(np.searchsorted(streams.track_ns, st.stamp_ns, side="right")) - 1
-                z0 = float(streams.track_xyz_m[max(i, 0), 2]) - (z if np.isfinite(z) else 0.0)
-            if st.selected_xy_m is not None:
-                rec.log(
-                    "world/spots/selected",
-                    rr.Points3D(
-                        [[*st.selected_xy_m, z0 + 0.05]], radii=r_safe, colors=[(30, 220, 60)]
-                    ),
-                )
-            else:
-                rec.log("world/spots/selected", rr.Clear(recursive=False))
-            if st.candidates_xy_m:
-                c = np.asarray(st.candidates_xy_m, dtype=np.float64)
-                rec.log(
-                    "world/spots/candidates",
-                    rr.Points3D(
-                        np.column_stack([c[:, :2], np.full(len(c), z0 + 0.02)]),
-                        radii=np.maximum(c[:, 2], 0.1),
-                        colors=[(255, 215, 0)],
-                    ),
-                )
-        counts["states"] += 1
-    levels = {"pause": "WARN", "abort": "ERROR", "reroute": "WARN", "watchdog": "WARN"}
-    for e in streams.events:
-        at(e.stamp_ns)
-        text = f"{e.kind}: {e.reason}" if e.reason else e.kind
-        rec.log("events", rr.TextLog(text, level=levels.get(e.kind, "INFO")))
-        counts["events"] += 1
-    for intr in metrics.intrusions:
-        at(intr.entry_ns)
-        rec.log("intrusions", rr.TextLog(_intrusion_text(intr), level="WARN"))
-        counts["intrusions"] += 1
-        if intr.response_ns is not None and intr.latency_s is not None:
-            at(intr.response_ns)
-            rec.log("metrics/latency_s", rr.Scalars(intr.latency_s))
+    counts["states"] = tl.states(streams, cfg.spots.r_safe_m)
+    counts["events"], counts["intrusions"] = tl.events(streams, metrics)
     for problem in streams.problems:
         rec.log("recording/problems", rr.TextLog(problem, level="WARN"), static=True)
     rec.flush()
