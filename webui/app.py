@@ -18,13 +18,21 @@ import viser
 from safeland.core.errors import ConfigError
 from webui import guard
 from webui.gate import OperatorGate, check_pin_strength
+from webui.network import NetworkPolicy, default_policy, serving
 from webui.operator_cmds import Abort, ClearOverride, Pause, Resume, SelectSpot
 from webui.panels import Panels
 from webui.scene import SceneLayers
 from webui.session import DemoSettings, NewLanding, OperatorRequest, SnapshotSource, UnlockEvent
 from webui.snapshot import Snapshot
 
-__all__ = ["GroundStation", "check_bind_host", "check_port_free", "is_loopback", "remote_address"]
+__all__ = [
+    "GroundStation",
+    "check_bind_host",
+    "check_network_bind",
+    "check_port_free",
+    "is_loopback",
+    "remote_address",
+]
 
 
 def is_loopback(host: str) -> bool:
@@ -54,6 +62,21 @@ def check_bind_host(host: str, pin: str) -> None:
         )
     if not is_loopback(host):
         check_pin_strength(pin)
+        check_network_bind(host, behind_proxy=default_policy().behind_proxy)
+
+
+def check_network_bind(host: str, *, behind_proxy: bool) -> None:
+    """Refuse a non-loopback bind unless the page sits behind a TLS proxy (`--behind-proxy`).
+
+    Raises:
+        ConfigError: the PIN, the camera and the positions would cross the network in clear.
+    """
+    if not is_loopback(host) and not behind_proxy:
+        raise ConfigError(
+            f"--host {host}: the page speaks plain HTTP; serve it beyond this machine only "
+            "behind a TLS reverse proxy (deploy/nginx.conf, README 'Serving on a network') "
+            "and pass --behind-proxy"
+        )
 
 
 def remote_address(server: viser.ViserServer, client_id: int, *, behind_proxy: bool) -> str:
@@ -292,15 +315,21 @@ class GroundStation:
         max_draw_hz: float = 20.0,
         extra_controls: Callable[[viser.ViserServer], Any] | None = None,
         behind_proxy: bool = False,
+        policy: NetworkPolicy | None = None,
     ) -> None:
         self.source = source
         self.gate = gate
-        self.behind_proxy = behind_proxy
+        self.policy = policy if policy is not None else default_policy()
+        self.behind_proxy = behind_proxy or self.policy.behind_proxy
         if not is_loopback(host):
+            check_network_bind(host, behind_proxy=self.behind_proxy)
             gate.check_remote_strength()
         check_port_free(host, port)
         guard.install()
-        self.server = viser.ViserServer(host=host, port=port, label="SafeLand", verbose=False)
+        with serving(self.policy, host) as keeper:
+            self.server = viser.ViserServer(host=host, port=port, label="SafeLand", verbose=False)
+        #: the network checks of this server (refusals, stalled clients dropped)
+        self.gatekeeper = keeper
         if port and self.server.get_port() != port:  # taken between the check and the bind
             self.server.stop()
             raise ConfigError(f"--port {port}: in use (another process took it); pick another")

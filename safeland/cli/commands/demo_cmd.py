@@ -38,6 +38,22 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 def _serve_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--host", default="127.0.0.1", help="bind address (default loopback only)")
     p.add_argument("--port", type=int, default=8080, help="port (0 = any free port)")
+    p.add_argument(
+        "--max-clients", type=int, default=16, help="websockets open at once (default 16)"
+    )
+    p.add_argument(
+        "--allow-host",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="a host name accepted in Host / Origin beyond the bind address and localhost",
+    )
+    p.add_argument(
+        "--behind-proxy",
+        action="store_true",
+        help="the page sits behind a TLS reverse proxy (deploy/nginx.conf): allow a "
+        "non-loopback --host and name clients by the proxy's X-Real-IP",
+    )
 
 
 def _check_port(host: str, port: int) -> None:
@@ -49,11 +65,25 @@ def _check_port(host: str, port: int) -> None:
     check_port_free(host, port)
 
 
+def _network(args: argparse.Namespace) -> None:
+    """The page's network policy, set once for this process (max clients, hosts, proxy)."""
+    from webui.network import NetworkPolicy, set_default_policy
+
+    set_default_policy(
+        NetworkPolicy(
+            max_clients=args.max_clients,
+            allowed_hosts=tuple(args.allow_host),
+            behind_proxy=args.behind_proxy,
+        )
+    )
+
+
 def run_demo(args: argparse.Namespace) -> int:
     """Serve the closed-loop demo until Ctrl-C."""
     from safeland.core.config import load_config
 
     _check_port(args.host, args.port)
+    _network(args)
     if not 0 <= args.people <= 50:
         raise ConfigError(f"--people: must be in 0..50, got {args.people}")
     from webui.app import check_bind_host
@@ -87,6 +117,7 @@ def run_replay(args: argparse.Namespace) -> int:
     from safeland.core.config import load_config
 
     _check_port(args.host, args.port)
+    _network(args)
     if not 0.25 <= args.speed <= 16:
         raise ConfigError(f"--speed: must be in 0.25..16, got {args.speed}")
     from webui.app import check_bind_host

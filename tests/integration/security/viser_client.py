@@ -34,13 +34,21 @@ def decode_frame(raw: bytes) -> list[dict[str, Any]]:
 class PageClient:
     """One websocket connection to a viser page, collecting the GUI elements it is sent."""
 
-    def __init__(self, port: int, *, headers: dict[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        port: int,
+        *,
+        headers: dict[str, str] | None = None,
+        url: str | None = None,
+        ssl: Any = None,
+    ) -> None:
         self.ws: ClientConnection = connect(
-            f"ws://127.0.0.1:{port}",
+            url or f"ws://127.0.0.1:{port}",
             subprotocols=[SUBPROTOCOL],  # type: ignore[list-item]
             additional_headers=headers or {},
             open_timeout=10,
             max_size=None,
+            ssl=ssl,
         )
         self.elements: dict[str, dict[str, Any]] = {}  # uuid -> creation message
         self.updates: list[dict[str, Any]] = []
@@ -145,11 +153,12 @@ def station(gate: Any, **kw: Any) -> Iterator[tuple[Any, FakeSource]]:
     from webui.app import GroundStation
 
     src = FakeSource()
+    port = kw.pop("upstream_port", None) or free_port()
     st = GroundStation(
         src,
         gate,
         host="127.0.0.1",
-        port=free_port(),
+        port=port,
         demo_choices={"segmenter": ("truth", "noisy"), "scene": ("industrial", "urban")},
         **kw,
     )
