@@ -171,7 +171,9 @@ def run_flight(
                 d = replace(d, events=st.events)
             start_ns = frame.stamp_ns if start_ns is None else start_ns
             t_s = (frame.stamp_ns - start_ns) / 1e9
-            lat = clock.update(t_s, d, frame.people_xy_m)
+            lat = clock.update(
+                t_s, d, frame.people_xy_m, d.events, frame=frame, telemetry=st.telemetry
+            )
             out.append(_compact(frame, d, t_s, lat))
     return out
 
