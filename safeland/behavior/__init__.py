@@ -1,4 +1,8 @@
-"""The landing behaviour tree (py_trees): search, approach, descend, pause, abort, reroute, land."""
+"""The landing behaviour tree (py_trees): search, approach, descend, pause, abort, reroute, land.
+
+`tree` builds it (`build_tree`: the whole tree in one place) and wraps it (`LandingTree`);
+`leaves` holds the behaviours, `state` the blackboard's keys and records, `choice` the spot choice.
+"""
 
 from __future__ import annotations
 

@@ -159,8 +159,11 @@ def test_a_reroute_that_finds_no_spot_starts_a_new_search_spiral_where_it_is() -
     run_until(loop, descending_below(10.0))
     spot = loop.tree.state.spot
     assert spot is not None
-    # an earlier long search had grown the spiral to 80 m legs
-    loop.tree.state.leg_m, loop.tree.state.legs = 80.0, 5
+    # an earlier long search had grown the spiral to 80 m legs (its record on the tree's
+    # blackboard; `state` is a read-only view)
+    search = loop.tree.blackboard.search
+    search.leg_m, search.legs = 80.0, 5
+    assert loop.tree.state.leg_m == 80.0
     loop.crowd.people[0].pos = np.array([spot.x_m, spot.y_m])  # stands on the only spot
     tick = run_until(
         loop, lambda t: any(e.kind == "reroute" and e.data["source"] == "none" for e in t.events)

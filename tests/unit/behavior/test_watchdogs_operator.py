@@ -201,11 +201,20 @@ def test_trees_share_no_state() -> None:
     a.tick(0.05, (0.0, 0.0, 40.0))
     assert a.tree.state.op_pause and not b.tree.state.op_pause
     assert b.tree.state.phase is Phase.SEARCH and b.tree.state.spot is None
-    key = a.tree.namespace + "/state"
-    assert key in py_trees.blackboard.Blackboard.storage
+    # the memory is several keys under the tree's namespace; every behaviour has a client
+    board = py_trees.blackboard.Blackboard
+    storage, clients = board.storage, board.clients
+    keys_a = [k for k in storage if k.startswith(a.tree.namespace + "/")]
+    keys_b = [k for k in storage if k.startswith(b.tree.namespace + "/")]
+    assert a.tree.namespace + "/target" in keys_a and a.tree.namespace + "/pause" in keys_a
+    assert len(keys_a) == len(keys_b) >= 10
+    n_clients = len(clients)
     a.tree.close()
-    assert key not in py_trees.blackboard.Blackboard.storage
-    assert b.tree.namespace + "/state" in py_trees.blackboard.Blackboard.storage
+    assert not [k for k in storage if k.startswith(a.tree.namespace + "/")]
+    assert len(clients) < n_clients - 20  # the behaviours' clients went with it
+    assert all(k in storage for k in keys_b)
+    d = b.frame(0.0, (0.0, 0.0, 40.0))  # b still works
+    assert d.phase is Phase.APPROACH
 
 
 def test_search_flies_a_square_spiral_when_nothing_is_in_view() -> None:
