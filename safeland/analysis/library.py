@@ -42,6 +42,7 @@ __all__ = [
     "IndexChanges",
     "flight_key",
     "flight_track",
+    "is_rosbag2_dir",
     "list_flights",
     "summarise",
     "summarise_paths",
@@ -49,7 +50,7 @@ __all__ = [
 
 #: the index file, directly under the library folder (its -wal / -shm files beside it)
 INDEX_NAME = ".safeland-library.sqlite"
-_SCHEMA_VERSION = 1
+_SCHEMA_VERSION = 1  # bump when a summary changes: the index is rebuilt
 _MIB = 1 << 20
 #: stamps after 2001-09-09 are UNIX time (a simulator's clock starts near 0)
 _UNIX_NS_MIN = 1_000_000_000_000_000_000
@@ -182,7 +183,10 @@ def _score(s: FlightSummary) -> tuple[float, tuple[str, ...]]:
     score = sum(weight(kn) for kn in found)
     found.sort(key=lambda kn: -weight(kn))
     reasons = tuple(
-        f"{n} {k}{'s' if n > 1 and not k.startswith('latency') else ''}" for k, n in found
+        "refused"
+        if k == "refused"
+        else f"{n} {k}{'s' if n > 1 and not k.startswith('latency') else ''}"
+        for k, n in found
     )
     return round(score, 2), reasons
 
@@ -381,7 +385,8 @@ def flight_key(path: str | Path) -> tuple[int, int, str]:
     return size, mtime, h.hexdigest()
 
 
-def _is_rosbag2_dir(p: Path) -> bool:
+def is_rosbag2_dir(p: Path) -> bool:
+    """A rosbag2 folder (its metadata.yaml or sqlite3 files), one flight in the library."""
     return (p / "metadata.yaml").is_file() or any(p.glob("*.db3"))
 
 
@@ -399,7 +404,7 @@ def list_flights(root: str | Path) -> list[str]:
         for n in sorted(dirnames):
             if n.startswith(".") or (d / n).is_symlink():
                 continue
-            if _is_rosbag2_dir(d / n):
+            if is_rosbag2_dir(d / n):
                 out.append((d / n).relative_to(base).as_posix())
             else:
                 keep.append(n)

@@ -24,12 +24,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--out", metavar="report.html", default="report.html", help="HTML output")
     p.add_argument("--json", metavar="metrics.json", help="also write the figures as JSON")
     p.add_argument("--config", metavar="FILE", help="TOML file over the defaults (r_safe_m)")
-    p.add_argument(
-        "--autopilot-log",
-        metavar="LOG",
-        help="a ULog / DataFlash / tlog of the same flight: its modes, failsafes, land detection "
-        "and messages on the recording's timeline (aligned by a shared clock, else by height)",
+    p.add_argument(  # DIR: the fleet report over every flight under it (safeland.analysis.fleet)
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="DIR: read the flights on local processes (default) or on Ray",
     )
+    p.add_argument("--ray-address", metavar="ADDR", help="DIR with --executor ray: join a cluster")
+    p.add_argument("--workers", type=int, default=None, help="DIR: local worker processes")
     p.set_defaults(func=run)
 
 
@@ -51,6 +53,24 @@ def _is_results(path: Path) -> bool:
     return head.startswith(b"{")
 
 
+def _run_fleet(src: Path, out: Path, args: argparse.Namespace) -> int:
+    """`safeland report DIR`: every flight under DIR through the library index, ranked."""
+    from safeland.analysis.fleet import fleet_report, fleet_report_html
+
+    r, changes = fleet_report(
+        src, executor=args.executor, workers=args.workers, ray_address=args.ray_address
+    )
+    _write(out, fleet_report_html(r))
+    if args.json:
+        _write(Path(args.json), json.dumps(r.to_json(), indent=2) + "\n")
+    print(
+        f"{r.summary_line()} ({len(changes.read)} read now, {changes.unchanged} from the index); "
+        f"report: {out}" + (f", json: {args.json}" if args.json else "")
+    )
+    sys.stdout.flush()
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     """Write the report (and the JSON)."""
     from safeland.core.config import load_config
@@ -60,6 +80,11 @@ def run(args: argparse.Namespace) -> int:
     if not src.exists():
         raise RecordingError(f"{src}: no such file or folder")
     out = Path(args.out)
+    if src.is_dir():
+        from safeland.analysis.library import is_rosbag2_dir
+
+        if not is_rosbag2_dir(src):  # a folder of flights: the fleet report
+            return _run_fleet(src, out, args)
     from safeland.recording.sniff import sniff
 
     if sniff(src).is_log:  # PX4 ULog, ArduPilot DataFlash, MAVLink tlog: telemetry review
@@ -94,20 +119,8 @@ def run(args: argparse.Namespace) -> int:
         for problem in streams.problems:  # also in the report
             print(f"safeland: warning: {problem}", file=sys.stderr)
         m = flight_metrics(streams, r_safe_m=cfg.spots.r_safe_m)
-        html = flight_report_html(streams, m)
+        _write(out, flight_report_html(streams, m))
         figures = m.to_json()
-        if args.autopilot_log:
-            from safeland.analysis.align import align_log, autopilot_events, autopilot_section_html
-            from safeland.recording.autopilot_log import read_autopilot_log
-
-            ap = read_autopilot_log(args.autopilot_log)
-            al = align_log(streams, ap)
-            print(f"autopilot log {ap.path.name}: {al.line()}", file=sys.stderr)
-            ev = autopilot_events(ap, al.offset_s)
-            html = html.replace("</body>", autopilot_section_html(streams, ap, al, ev) + "</body>")
-            figures["autopilot_log"] = {"path": str(ap.path), "format": ap.format,
-                                        "alignment": al.to_json(), "events": ev}  # fmt: skip
-        _write(out, html)
         lat = [i.latency_s for i in m.intrusions if i.latency_s is not None]
         line = (
             f"flight: {m.outcome}, {m.duration_s:.1f} s, {len(m.intrusions)} intrusion(s)"
