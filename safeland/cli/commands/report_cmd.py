@@ -32,6 +32,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("--ray-address", metavar="ADDR", help="DIR with --executor ray: join a cluster")
     p.add_argument("--workers", type=int, default=None, help="DIR: local worker processes")
+    p.add_argument(
+        "--autopilot-log",
+        metavar="LOG",
+        help="a ULog / DataFlash / tlog of the same flight: its modes, failsafes, land detection "
+        "and messages on the recording's timeline (aligned by a shared clock, else by height)",
+    )
     p.set_defaults(func=run)
 
 
@@ -119,8 +125,20 @@ def run(args: argparse.Namespace) -> int:
         for problem in streams.problems:  # also in the report
             print(f"safeland: warning: {problem}", file=sys.stderr)
         m = flight_metrics(streams, r_safe_m=cfg.spots.r_safe_m)
-        _write(out, flight_report_html(streams, m))
+        html = flight_report_html(streams, m)
         figures = m.to_json()
+        if args.autopilot_log:
+            from safeland.analysis.align import align_log, autopilot_events, autopilot_section_html
+            from safeland.recording.autopilot_log import read_autopilot_log
+
+            ap = read_autopilot_log(args.autopilot_log)
+            al = align_log(streams, ap)
+            print(f"autopilot log {ap.path.name}: {al.line()}", file=sys.stderr)
+            ev = autopilot_events(ap, al.offset_s)
+            html = html.replace("</body>", autopilot_section_html(streams, ap, al, ev) + "</body>")
+            figures["autopilot_log"] = {"path": str(ap.path), "format": ap.format,
+                                        "alignment": al.to_json(), "events": ev}  # fmt: skip
+        _write(out, html)
         lat = [i.latency_s for i in m.intrusions if i.latency_s is not None]
         line = (
             f"flight: {m.outcome}, {m.duration_s:.1f} s, {len(m.intrusions)} intrusion(s)"
