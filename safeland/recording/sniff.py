@@ -170,7 +170,8 @@ def not_a_recording_message(path: str | Path, seen: Sniffed | None = None) -> st
     if s.is_log:
         return (
             f"{p} is {s.name} (telemetry only, no camera): review it with "
-            f"`safeland report {p}`; this command needs a camera recording (the tool {formats})"
+            f"`safeland report {p}` / `safeland replay {p}`; this command needs a camera "
+            f"recording (the tool {formats})"
         )
     if s.kind == "results":
         return f"{p} is {s.name}: review it with `safeland report {p}`"

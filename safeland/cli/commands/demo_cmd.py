@@ -125,6 +125,13 @@ def run_replay(args: argparse.Namespace) -> int:
     from webui.replay import build_replay
 
     check_bind_host(args.host, "")
+    from safeland.recording.sniff import sniff
+
+    if sniff(args.flight).is_log:  # a ULog / DataFlash / tlog: the telemetry review page
+        from webui.log_replay import build_log_replay
+
+        log_app = build_log_replay(args.flight, host=args.host, port=args.port, speed=args.speed)
+        return serve_forever(log_app, open_browser=not args.no_browser)
     cfg = load_config(args.config)
     app = build_replay(args.flight, config=cfg, host=args.host, port=args.port, speed=args.speed)
     return serve_forever(app, open_browser=not args.no_browser)

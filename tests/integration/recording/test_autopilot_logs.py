@@ -288,7 +288,7 @@ def test_live_refuses_a_recorded_log(logs: Path, capsys: pytest.CaptureFixture[s
     rc = main(["live", "--mavlink", str(logs / TLOG), "--camera", "sim:", "--headless"])
     assert rc == 2
     err = capsys.readouterr().err
-    assert f"{logs / TLOG} is a recorded log (MAVLink tlog)" in err
+    assert f"{logs / TLOG} is a recorded log (MAVLink tlog): review it with `safeland replay" in err
 
 
 def test_sniff_names_every_real_log(logs: Path) -> None:

@@ -88,6 +88,7 @@ def test_messages_name_the_format_and_list_all(tmp_path: Path) -> None:
     p.write_bytes(b"ULog\x01\x12\x35\x01" + bytes(8))
     msg = not_a_recording_message(p)
     assert "is a PX4 ULog (telemetry only" in msg and f"safeland report {p}" in msg
+    assert f"safeland replay {p}" in msg
     for f in READABLE_FORMATS:
         assert f in msg
     q = tmp_path / "notes.txt"
