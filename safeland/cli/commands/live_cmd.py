@@ -124,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
             what = {"ulog": "PX4 ULog", "tlog": "MAVLink tlog"}.get(seen.kind, "DataFlash")
             raise InvalidInputError(
                 f"{args.mavlink} is a recorded log ({what}): review it with "
-                f"`safeland report {args.mavlink}`"
+                f"`safeland replay {args.mavlink}` (or `safeland report`)"
             )
     cfg = load_config(args.config)
     stop = threading.Event()
