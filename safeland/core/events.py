@@ -3,7 +3,7 @@
 The tree raises the intervention kinds; the page, `safeland process`, `safeland report`, the
 campaign and the Rerun export read them, and score intrusions with `IntrusionTracker`, from here.
 
-The intrusion rule (docs/method.md, scoring):
+The intrusion rule (docs/method.md §7):
 
 - *Intrusion*: a person's centre comes within r_safe of the selected spot while the tree flies to
   or over it (the caller passes the guarded spot, None when none is guarded). It opens at the
@@ -17,7 +17,8 @@ The intrusion rule (docs/method.md, scoring):
 - *Pre-empted*: the intervention came before the entry. After an abort, the people who were
   closing in on the zone it left (within r_safe + 1.5 m) and enter it within 10 s are intrusions
   the abort pre-empted: latency 0, `pre_empted=True`, listed like any other.
-- *Covered*: an entry while the descent is already paused (the pause is in force; not missed).
+- *Covered*: an entry while the descent is already paused (the pause is in force, perhaps for
+  someone else: not missed, no latency).
 - *Late*: an entry after the commit at the landing altitude: the tree makes no more decisions
   then, by design; reported apart, never a missed intrusion.
 - *Unsafe landing*: a touchdown with a person within r_safe whose intrusion began before the
