@@ -1,5 +1,5 @@
 """Flight metrics over decoded streams: intrusions and response latency, false positives and
-negatives, outcome, rates, stage timings (DESIGN step 7). Pure functions, no I/O.
+negatives, outcome, rates, stage timings (docs/method.md §7). Pure functions, no I/O.
 
 Intrusions, interventions, pre-emption, late intrusions and the latency arithmetic are those of
 `safeland.core.events` (the campaign, the page and `process` score with the same code):

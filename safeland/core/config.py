@@ -138,7 +138,7 @@ class MapConfig:
 
 @dataclass(frozen=True, slots=True)
 class FusionConfig:
-    """Bayesian fusion with semantic decay (DESIGN step 4)."""
+    """Bayesian fusion with semantic decay (docs/method.md §4)."""
 
     #: the decay factor: EMA weight of the previous map and linear decay per unobserved frame
     alpha: float = 0.1
@@ -160,7 +160,7 @@ class FusionConfig:
 
 @dataclass(frozen=True, slots=True)
 class SpotsConfig:
-    """Landing spots by distance transform (DESIGN step 5)."""
+    """Landing spots by distance transform (docs/method.md §5)."""
 
     r_safe_m: float = 3.0
     #: ranked safe set; earlier classes win clearance ties

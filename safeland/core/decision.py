@@ -18,7 +18,7 @@ __all__ = ["Command", "CommandKind", "Decision", "Event", "Phase"]
 
 
 class Phase(str, Enum):
-    """Phases shown everywhere (DESIGN step 6)."""
+    """Phases shown everywhere (docs/method.md §6)."""
 
     SEARCH = "SEARCH"
     APPROACH = "APPROACH"

@@ -1,4 +1,4 @@
-"""Safety events defined once: intervention kinds, the intrusion rule, the latency (DESIGN step 7).
+"""Safety events defined once: intervention kinds, the intrusion rule, the latency (docs/method.md §7).
 
 The tree raises the intervention kinds; the page, `safeland process`, `safeland report`, the
 campaign and the Rerun export read them, and score intrusions with `IntrusionTracker`, from here.
@@ -90,7 +90,7 @@ class InterventionKind:
     counted: bool
 
 
-#: the safety interventions, in the order DESIGN step 7 names them
+#: the safety interventions, in the order docs/method.md §7 names them
 INTERVENTIONS: tuple[InterventionKind, ...] = (
     InterventionKind(
         PAUSE,

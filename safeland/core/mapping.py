@@ -1,6 +1,6 @@
 """The metric ground map: registration, projection of a softmax onto it, Bayesian fusion, decay.
 
-Method (DESIGN steps 2-4). The map is world-aligned, `N x N` cells of `cell_m`, centred under the
+Method (docs/method.md §2-§4). The map is world-aligned, `N x N` cells of `cell_m`, centred under the
 UAV with its origin snapped to whole cells, so registration is an exact whole-cell shift.
 
 Storage, chosen so one frame touches only its footprint:
@@ -244,7 +244,7 @@ class MapSnapshot:
 
 
 class GroundMap:
-    """The fused semantic ground map (DESIGN step 3 and 4).
+    """The fused semantic ground map (docs/method.md §3 and §4).
 
     `update(obs, uav_xy_m, stamp_ns)` registers the map under the UAV, fuses one observation and
     returns per-stage timings; `snapshot()` gives the filtered classes in map coordinates.

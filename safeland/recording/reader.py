@@ -6,7 +6,7 @@ with open_flight("flight.mcap") as flight:
         decision = pipeline.step(frame)
 ```
 
-Roles are detected by message type (DESIGN "Recording conventions"); `topics={"pose": "/x"}`
+Roles are detected by message type (docs/method.md §8); `topics={"pose": "/x"}`
 overrides. Poses come out in ENU / FLU in the recording's own world frame: PX4 NED
 `VehicleOdometry` is converted with `ned_frd_to_enu_flu`, with no origin shift. The pose is
 interpolated to each image stamp (linear position, slerp attitude); AGL is the nearest `Range`

@@ -5,7 +5,7 @@ plus the vendored `.msg` files, so the file reads back with our reader, with ros
 in Foxglove. Chunks are small and go straight to the file descriptor (no userspace buffer), so a
 process killed with SIGKILL loses at most the chunk it had open.
 
-Topics (DESIGN "Recording conventions"; names are ours, readers detect roles by type):
+Topics (docs/method.md §8; names are ours, readers detect roles by type):
 
 | topic | type | what |
 |---|---|---|

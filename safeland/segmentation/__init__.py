@@ -1,4 +1,4 @@
-"""Segmentation backends behind one protocol (DESIGN step 1).
+"""Segmentation backends behind one protocol (docs/method.md §1).
 
 `make_segmenter(cfg)` builds one from a `SegmentationConfig`: truth, noisy (simulator), model (the
 shipped SegFormer), segformer (a `save_pretrained` folder), onnx (an ONNX export). Model backends

@@ -119,7 +119,7 @@ def _intrusion_json(it: Intrusion) -> dict[str, Any]:
 
 class TruthMonitor:
     """Intrusions (`safeland.core.events.IntrusionTracker` at the physics rate), interventions
-    and their causes from ground truth (DESIGN step 7)."""
+    and their causes from ground truth (docs/method.md §7)."""
 
     def __init__(
         self,

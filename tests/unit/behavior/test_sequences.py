@@ -1,4 +1,4 @@
-"""The three sequences of DESIGN step 6, closed loop on hand-made worlds."""
+"""The three sequences of docs/method.md §6, closed loop on hand-made worlds."""
 
 from __future__ import annotations
 

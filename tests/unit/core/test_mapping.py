@@ -1,5 +1,5 @@
 """Ground map: registration, the fusion rules one by one, invariants, and the compiled map held to
-the literal (eager) DESIGN step 4 reference."""
+the literal (eager) docs/method.md §4 reference."""
 
 from __future__ import annotations
 
@@ -215,7 +215,7 @@ def test_cells_land_where_the_camera_saw_them():
 
 
 class EagerReference:
-    """DESIGN step 4 written literally: a dense map in map coordinates, shifted by copying,
+    """docs/method.md §4 written literally: a dense map in map coordinates, shifted by copying,
     every unobserved cell decayed every frame."""
 
     def __init__(self, n: int, dtype=np.float32):

@@ -1,4 +1,4 @@
-"""Response latency of one intrusion, from simulator truth (DESIGN step 7, README).
+"""Response latency of one intrusion, from simulator truth (docs/method.md §7, README).
 
 The campaign scores with `safeland.core.events` (its record is `events.Intrusion`)."""
 
