@@ -4,7 +4,9 @@ The flight is run through the pipeline once at load (progress on stderr), by the
 as `safeland process` (`safeland.drive.offline.OfflineLoop`), and each frame's result is kept
 compactly (class maps zlib-compressed, camera as JPEG), so seeking is instant. A re-run
 with other parameters (alpha, r_safe, safe classes) runs in the background and the timeline lists
-the frames where its decisions differ. A replay executes nothing.
+the frames where its decisions differ. A replay executes nothing. With an autopilot log of the
+same flight (`--autopilot-log`), its modes and events run beside the pipeline's decisions on the
+same timeline (`webui.autopilot_panel`).
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import time
 import zlib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
@@ -34,6 +36,9 @@ from safeland.recording.reader import Flight, open_flight
 from webui.scene import ring_segments
 from webui.session import INTERVENTION_KINDS, _IntrusionClock
 from webui.snapshot import LogLine, Snapshot
+
+if TYPE_CHECKING:
+    from webui.autopilot_panel import AutopilotView
 
 __all__ = [
     "ReplayApp",
@@ -466,9 +471,15 @@ class ReplaySession:
 
 
 class ReplayControls:
-    """Timeline, play / pause, speed, step, previous / next event, re-run with parameters."""
+    """Timeline, play / pause, speed, step, previous / next event, re-run with parameters;
+    with `autopilot`, the autopilot log's panel below them."""
 
-    def __init__(self, server: viser.ViserServer, session: ReplaySession) -> None:
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        session: ReplaySession,
+        autopilot: AutopilotView | None = None,
+    ) -> None:
         self.server = server
         self.session = session
         gui = server.gui
@@ -501,6 +512,23 @@ class ReplayControls:
             rerun = gui.add_button("Re-run", icon=viser.Icon.REFRESH)
             self.rerun_md = gui.add_markdown("")
             next_diff = gui.add_button("Next difference", icon=viser.Icon.ARROW_RIGHT)
+        self.autopilot: Any = None
+        if autopilot is not None:
+            from webui.autopilot_panel import AutopilotPanel, PipelineTrack
+
+            fr = session.frames
+            track = PipelineTrack(
+                t_s=[f.t_s for f in fr],
+                phases=[f.phase.value for f in fr],
+                height_m=[float(f.T_world_body[2, 3]) - f.z_ground_m for f in fr],
+                interventions=[
+                    (f.t_s, e.kind, e.reason)
+                    for f in fr
+                    for e in f.events
+                    if e.kind in INTERVENTION_KINDS
+                ],
+            )
+            self.autopilot = AutopilotPanel(server, autopilot, track)
         self._setting_slider = False
         self._last_index = -1
         self._last_status = ""
@@ -557,7 +585,7 @@ class ReplayControls:
         return f"t = {f.t_s:.2f} s of {total:.2f} s · frame {i + 1} / {len(self.session.frames)}"
 
     def draw(self, s: Snapshot) -> None:
-        """Sync the controls and the re-run overlay with the snapshot."""
+        """Sync the controls, the re-run overlay and the autopilot panel with the snapshot."""
         i = int(s.extra.get("index", 0))
         if i != self._last_index:
             self._last_index = i
@@ -605,6 +633,8 @@ class ReplayControls:
                 self.rerun_ring = self.server.scene.add_line_segments(
                     "/spots/rerun_selected", points=segs, colors=(220, 0, 220), thickness=0.3
                 )
+        if self.autopilot is not None:
+            self.autopilot.draw(s)
 
 
 @dataclass
@@ -642,8 +672,10 @@ def build_replay(
     port: int = 8080,
     speed: float = 1.0,
     progress: bool = True,
+    autopilot: AutopilotView | None = None,
 ) -> ReplayApp:
-    """Load a flight, start the replay thread and serve the page."""
+    """Load a flight, start the replay thread and serve the page (with `autopilot`, an
+    autopilot log aligned to it: `AutopilotView.load`)."""
     from webui.app import GroundStation
     from webui.gate import OperatorGate
 
@@ -656,7 +688,7 @@ def build_replay(
         host=host,
         port=port,
         title=f"replay · {Path(path).name}",
-        extra_controls=lambda server: ReplayControls(server, session),
+        extra_controls=lambda server: ReplayControls(server, session, autopilot),
     )
     session.start()
     station.start()

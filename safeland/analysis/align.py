@@ -1,4 +1,5 @@
-"""One timeline for a camera recording and an autopilot log (`report FLIGHT --autopilot-log LOG`).
+"""One timeline for a camera recording and an autopilot log (`report` / `replay FLIGHT
+--autopilot-log LOG`).
 
 The offset maps log time to flight time: `t_flight_s = t_log_s + offset_s`, both in seconds from
 their own starts. By the clock both carry when they share one (UNIX time: the recording's log
@@ -12,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from html import escape
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -23,7 +24,18 @@ from safeland.analysis.streams import FlightStreams
 from safeland.core.errors import SafelandError
 from safeland.recording.autopilot_log import AutopilotLog
 
-__all__ = ["Alignment", "align_log", "align_tracks", "autopilot_section_html", "autopilot_events"]
+if TYPE_CHECKING:
+    from safeland.recording.reader import Flight
+
+__all__ = [
+    "OFFBOARD_MODES",
+    "Alignment",
+    "align_flight",
+    "align_log",
+    "align_tracks",
+    "autopilot_events",
+    "autopilot_section_html",
+]
 
 FloatArray = npt.NDArray[np.float64]
 #: a peak lower than this, or less than _MIN_SHARPNESS above the best value 2 s away, is refused
@@ -32,6 +44,9 @@ _MIN_SHARPNESS = 0.05
 _AWAY_S = 2.0
 #: UNIX times (s) after 2001 count as a wall clock
 _UNIX_MIN_S = 1e9
+#: the modes in which a companion computer steers (PX4 offboard, ArduPilot guided): leaving one
+#: while armed is where the pipeline lost control of the vehicle
+OFFBOARD_MODES = frozenset({"OFFBOARD", "GUIDED", "GUIDED_NOGPS"})
 
 
 @dataclass(frozen=True, slots=True)
@@ -184,8 +199,27 @@ def align_log(streams: FlightStreams, log: AutopilotLog) -> Alignment:
     return align_tracks(ft, fz, lt, lz)
 
 
+def align_flight(flight: Flight, log: AutopilotLog) -> Alignment:
+    """`align_log` on an open recording's pose track and span: the same inputs `report` gives
+    it (`load_flight_streams` takes both from the flight), so `replay` finds the same offset."""
+    track = flight.pose_track
+    streams = FlightStreams(
+        name=flight.path.name,
+        start_ns=int(flight.start_ns),
+        end_ns=int(flight.end_ns),
+        track_ns=np.asarray(track.stamps_ns, dtype=np.int64),
+        track_xyz_m=np.asarray(track.xyz_m, dtype=np.float64).reshape(-1, 3),
+    )
+    return align_log(streams, log)
+
+
+def _armed_at(log: AutopilotLog, t_s: float) -> bool:
+    return any(a.t0_s <= t_s <= a.t1_s for a in log.armed)
+
+
 def autopilot_events(log: AutopilotLog, offset_s: float) -> list[dict[str, Any]]:
-    """The autopilot's view on the flight's timeline: modes, arming, land detection,
+    """The autopilot's view on the flight's timeline: modes, offboard exits (an offboard /
+    guided mode left while armed; an "offboard ... lost" message), arming, land detection,
     failsafes and messages, sorted by flight time."""
     ev: list[dict[str, Any]] = []
 
@@ -194,8 +228,12 @@ def autopilot_events(log: AutopilotLog, offset_s: float) -> list[dict[str, Any]]
             {"t_s": round(t + offset_s, 3), "log_t_s": round(t, 3), "kind": kind, "text": text}
         )
 
+    prev = ""
     for m in log.modes:
         add(m.t_s, "mode", m.mode)
+        if prev in OFFBOARD_MODES and m.mode not in OFFBOARD_MODES and _armed_at(log, m.t_s):
+            add(m.t_s, "offboard_exit", f"left {prev} for {m.mode} while armed")
+        prev = m.mode
     for a in log.armed:
         add(a.t0_s, "armed", "armed")
         if a.t1_s < log.duration_s:
@@ -206,6 +244,9 @@ def autopilot_events(log: AutopilotLog, offset_s: float) -> list[dict[str, Any]]
         add(f.t_s, f.kind, f.text)
     for msg in log.messages:
         add(msg.t_s, f"message ({msg.severity})", msg.text)
+        low = msg.text.lower()
+        if "offboard" in low and ("lost" in low or "loss" in low):
+            add(msg.t_s, "offboard_lost", msg.text)
     ev.sort(key=lambda d: d["t_s"])
     return ev
 
@@ -222,7 +263,7 @@ def autopilot_section_html(
     markers = [
         svg.Marker(e["t_s"], "#8250df", e["text"][:14])
         for e in events
-        if e["kind"] in ("mode", "touchdown", "failsafe")
+        if e["kind"] in ("mode", "touchdown", "failsafe", "offboard_exit", "offboard_lost")
     ]
     plot = svg.line_plot(
         [

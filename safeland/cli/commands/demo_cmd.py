@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 
 from safeland.core.errors import ConfigError
 
@@ -32,6 +33,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     r.add_argument("--speed", type=float, default=1.0, help="playback speed (0.25 .. 16)")
     r.add_argument("--config", metavar="FILE", help="TOML file over the defaults")
     r.add_argument("--no-browser", action="store_true", help="do not open a browser")
+    r.add_argument(
+        "--autopilot-log",
+        metavar="LOG",
+        help="a ULog / DataFlash / tlog of the same flight: its modes, offboard exits, failsafes, "
+        "land detection and messages beside the pipeline's decisions (aligned as report does)",
+    )
     r.set_defaults(func=run_replay)
 
 
@@ -128,10 +135,30 @@ def run_replay(args: argparse.Namespace) -> int:
     from safeland.recording.sniff import sniff
 
     if sniff(args.flight).is_log:  # a ULog / DataFlash / tlog: the telemetry review page
+        if args.autopilot_log:
+            raise ConfigError(
+                f"--autopilot-log: {args.flight} is itself an autopilot log; give a camera "
+                "recording (.mcap, rosbag2 folder, ROS 1 .bag) as FLIGHT"
+            )
         from webui.log_replay import build_log_replay
 
         log_app = build_log_replay(args.flight, host=args.host, port=args.port, speed=args.speed)
         return serve_forever(log_app, open_browser=not args.no_browser)
     cfg = load_config(args.config)
-    app = build_replay(args.flight, config=cfg, host=args.host, port=args.port, speed=args.speed)
+    autopilot = None
+    if args.autopilot_log:  # aligned before the pipeline runs: a refusal comes at once
+        from webui.autopilot_panel import AutopilotView
+
+        autopilot = AutopilotView.load(args.flight, args.autopilot_log, cfg)
+        name = autopilot.log.path.name
+        print(f"autopilot log {name}: {autopilot.alignment.line()}", file=sys.stderr)
+        sys.stderr.flush()
+    app = build_replay(
+        args.flight,
+        config=cfg,
+        host=args.host,
+        port=args.port,
+        speed=args.speed,
+        autopilot=autopilot,
+    )
     return serve_forever(app, open_browser=not args.no_browser)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import struct
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -20,9 +21,16 @@ REPLAY = Path(__file__).resolve().parents[3] / "replays" / "abort_reroute.mcap"
 
 
 def _tlog_from_track(
-    path: Path, t_s: np.ndarray, xyz_m: np.ndarray, *, start_at_s: float, unix0_s: float
+    path: Path,
+    t_s: np.ndarray,
+    xyz_m: np.ndarray,
+    *,
+    start_at_s: float,
+    unix0_s: float,
+    custom_mode: Callable[[float], int] = lambda _t: 6 << 16,
 ) -> None:
-    """A PX4-like tlog of the track from flight time `start_at_s` on, log t = 0 there."""
+    """A PX4-like tlog of the track from flight time `start_at_s` on, log t = 0 there; its
+    HEARTBEATs (1 Hz, armed) carry `custom_mode(log t)` (default: OFFBOARD throughout)."""
     from pymavlink.dialects.v20 import common as mav2
 
     mav = mav2.MAVLink(None, srcSystem=1, srcComponent=1)
@@ -33,7 +41,7 @@ def _tlog_from_track(
         tl = tf - start_at_s
         stamp = struct.pack(">Q", int((unix0_s + tl) * 1e6))
         if k % 30 == 0:
-            hb = mav.heartbeat_encode(2, 12, 129, (6 << 16), 4)
+            hb = mav.heartbeat_encode(2, 12, 129, custom_mode(tl), 4)
             out += stamp + hb.pack(mav)
         out += stamp + mav.local_position_ned_encode(int(tl * 1e3), y, x, -z, 0, 0, 0).pack(mav)
     path.write_bytes(out)
