@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from safeland.analysis.ray_jobs import run_on_ray
 from safeland.core.errors import InvalidInputError, SafelandError
 
 __all__ = [
@@ -464,7 +465,13 @@ def summarise_paths(
             on_done(s)
 
     if executor == "ray":
-        _run_ray(root_s, rels, done, address=ray_address or os.environ.get("RAY_ADDRESS"))
+        run_on_ray(
+            _ray_job,
+            [(root_s, rel) for rel in rels],
+            done,
+            command="report",
+            address=ray_address or os.environ.get("RAY_ADDRESS"),
+        )
     else:
         n = workers or min(len(rels), os.cpu_count() or 1, 4)
         if n <= 1 or len(rels) <= 1:
@@ -480,40 +487,6 @@ def summarise_paths(
                 for fut in as_completed(futs):
                     done(futs[fut], fut.result())
     return [s for s in results if s is not None]
-
-
-def _run_ray(
-    root: str,
-    rels: Sequence[str],
-    done: Callable[[int, dict[str, Any]], None],
-    *,
-    address: str | None,
-) -> None:
-    try:
-        import ray
-    except ImportError as err:
-        raise SafelandError(
-            "report: --executor ray needs Ray: pip install 'safeland[ray]' (or 'ray>=2.9')"
-        ) from err
-    started = False
-    if not ray.is_initialized():
-        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
-        if address:
-            kwargs["address"] = address
-        ray.init(**kwargs)
-        started = True
-    try:
-        remote = ray.remote(num_cpus=1)(_ray_job)
-        refs = [remote.remote(root, rel) for rel in rels]
-        index = {r: i for i, r in enumerate(refs)}
-        pending = list(refs)
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
-            for r in ready:
-                done(index[r], ray.get(r))
-    finally:
-        if started:
-            ray.shutdown()
 
 
 # -- the index ----------------------------------------------------------------------------------

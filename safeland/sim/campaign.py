@@ -19,9 +19,10 @@ from typing import Any
 
 import numpy as np
 
+from safeland.analysis.ray_jobs import run_on_ray
 from safeland.analysis.results import CampaignResults, RunInfo, TrialRecord
 from safeland.core.config import SafelandConfig, config_from_dict
-from safeland.core.errors import InvalidInputError, SafelandError
+from safeland.core.errors import InvalidInputError
 from safeland.sim.world import SCENES
 
 __all__ = [
@@ -191,36 +192,20 @@ def _run_ray(
     address: str | None,
     workers: int | None,
 ) -> list[TrialRecord]:
-    try:
-        import ray
-    except ImportError as err:
-        raise SafelandError(
-            "campaign: --executor ray needs Ray: pip install 'safeland[ray]' (or 'ray>=2.9')"
-        ) from err
-    started = False
-    if not ray.is_initialized():
-        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
-        if address:
-            kwargs["address"] = address
-        elif workers:
-            kwargs["num_cpus"] = workers
-        ray.init(**kwargs)
-        started = True
-    try:
-        remote = ray.remote(num_cpus=1)(_ray_trial)
-        refs = [remote.remote(s, cfg) for s in specs]
-        index = {r: i for i, r in enumerate(refs)}
-        results: list[TrialRecord | None] = [None] * len(specs)
-        pending = list(refs)
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            for r in done:
-                i = index[r]
-                results[i] = receive(specs[i], ray.get(r))
-        return [r for r in results if r is not None]
-    finally:
-        if started:
-            ray.shutdown()
+    results: list[TrialRecord | None] = [None] * len(specs)
+
+    def done(i: int, result: dict[str, Any]) -> None:
+        results[i] = receive(specs[i], result)
+
+    run_on_ray(
+        _ray_trial,
+        [(s, cfg) for s in specs],
+        done,
+        command="campaign",
+        address=address,
+        num_cpus=workers,
+    )
+    return [r for r in results if r is not None]
 
 
 def _ray_trial(spec: TrialSpec, cfg: dict[str, Any]) -> dict[str, Any]:
