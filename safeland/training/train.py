@@ -22,9 +22,9 @@ import numpy.typing as npt
 
 from safeland.core.classes import NUM_CLASSES, Cls
 from safeland.core.errors import SegmentationError
-from safeland.segmentation.data import LabelledImage, iter_folder
+from safeland.segmentation.data import LabelledImage, find_sequences, iter_folder
 from safeland.segmentation.evaluate import evaluate_images
-from safeland.segmentation.labels import IGNORE
+from safeland.segmentation.labels import IGNORE, dataset_of
 from safeland.segmentation.preprocess import Preprocessing
 from safeland.training.simdata import render_training_images
 
@@ -66,6 +66,15 @@ class TrainConfig:
     #: rate follows wall time: warm-up then poly decay from this run's start to the deadline.
     deadline_unix: float = 0.0
     checkpoint_every_s: float = 60.0
+    #: "cpu", "cuda" (or "cuda:N"), or "auto" (cuda when present)
+    device: str = "cpu"
+    #: mixed precision on CUDA (bfloat16 where supported, else float16 with loss scaling)
+    amp: bool = False
+    #: stop after this many steps in all (0 = no cap; for smoke tests)
+    max_steps: int = 0
+    #: a model folder (save_pretrained) of the same architecture to start from instead of a
+    #: random initialisation; ignored when a checkpoint is resumed
+    init: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -157,7 +166,22 @@ def _color_jitter(img: npt.NDArray[np.uint8], rng: np.random.Generator) -> npt.N
 def load_real(
     data: str | Path, holdout: Sequence[str]
 ) -> tuple[list[LabelledImage], list[LabelledImage]]:
-    """(training images, held-out images) from an aerial folder."""
+    """(training images, held-out images) from an aerial folder.
+
+    The split is by sequence folder: every image of a held-out sequence is held out, none of the
+    others is.
+
+    Raises:
+        SegmentationError: a held-out name that is no sequence of `data` (a typo would otherwise
+            hold nothing out and score the model on its own training images), or no image left.
+    """
+    names = {s.name for s in find_sequences(data)}
+    unknown = [h for h in holdout if h not in names]
+    if unknown:
+        raise SegmentationError(
+            f"--holdout {','.join(unknown)}: no such sequence in {data} "
+            f"(it has {', '.join(sorted(names))})"
+        )
     train_items: list[LabelledImage] = []
     held: list[LabelledImage] = []
     for item in iter_folder(data):
@@ -167,6 +191,15 @@ def load_real(
             f"{data}: no training images left after holding out {', '.join(holdout)}"
         )
     return train_items, held
+
+
+def unheld_sources(real: Sequence[LabelledImage], held: Sequence[LabelledImage]) -> list[str]:
+    """The datasets (folder-name prefixes) with training images but no held-out sequence."""
+
+    def src(item: LabelledImage) -> str:
+        return dataset_of(item.name.split("/")[0])
+
+    return sorted({src(it) for it in real} - {src(it) for it in held})
 
 
 def sim_renders(
@@ -221,6 +254,61 @@ def _lr_at(cfg: TrainConfig, elapsed_s: float) -> float:
     return cfg.lr * max(0.02, (1.0 - frac) ** 0.9)
 
 
+def _device(name: str) -> Any:
+    import torch
+
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    try:
+        dev = torch.device(name)
+    except RuntimeError as err:
+        raise SegmentationError(f"--device {name!r}: {err}") from err
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise SegmentationError(f"--device {name}: this torch sees no CUDA device")
+    if dev.type not in ("cpu", "cuda"):
+        raise SegmentationError(f"--device {name}: expected cpu, cuda, cuda:N or auto")
+    return dev
+
+
+def _amp_dtype(device: Any) -> Any:
+    """bfloat16 on a GPU that has it (no loss scaling needed), else float16; None on the CPU."""
+    import torch
+
+    if device.type != "cuda":
+        return None
+    return torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
+
+
+def _autocast(device: Any, dtype: Any) -> Any:
+    import contextlib
+
+    import torch
+
+    if dtype is None:
+        return contextlib.nullcontext()
+    return torch.autocast(device_type=device.type, dtype=dtype)
+
+
+def _load_init(model: Any, folder: str) -> None:
+    """Copy the weights of a model folder of the same architecture into `model` (strict)."""
+    from transformers import SegformerForSemanticSegmentation
+
+    from safeland.segmentation.model import quiet_hf
+
+    if not (Path(folder) / "config.json").is_file():
+        raise SegmentationError(f"--init {folder}: not a model folder (no config.json)")
+    try:
+        with quiet_hf():  # from_pretrained also renames keys saved by other transformers versions
+            src = SegformerForSemanticSegmentation.from_pretrained(folder)
+        # fp16 files load into the fp32 parameters (copy_ converts)
+        model.load_state_dict(src.state_dict(), strict=True)
+    except (RuntimeError, OSError, ValueError) as err:
+        first = str(err).strip().splitlines()[0]
+        raise SegmentationError(
+            f"--init {folder}: not this architecture's weights ({first})"
+        ) from err
+
+
 def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, Any]:
     """Train (or resume) and write ``OUT/model`` (a model folder); returns the training record."""
     import torch
@@ -229,6 +317,15 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
     from safeland.segmentation.model import build_segformer, save_model_folder
 
     torch.set_num_threads(cfg.threads)
+    cv2.setNumThreads(cfg.threads)  # the crop sampler's resizes: the same thread budget
+    device = _device(cfg.device)
+    amp_dtype = _amp_dtype(device) if cfg.amp else None
+    if cfg.amp and amp_dtype is None:
+        log("--amp: mixed precision is for CUDA only; training in float32 on the CPU")
+    if device.type == "cuda":
+        torch.backends.cudnn.benchmark = True
+    if cfg.init and not (Path(cfg.init) / "config.json").is_file():  # before the data loads
+        raise SegmentationError(f"--init {cfg.init}: not a model folder (no config.json)")
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     ckpt_path = out / "checkpoint.pt"
@@ -238,6 +335,8 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
 
     real, held = load_real(cfg.data, cfg.holdout)
     log(f"real: {len(real)} training images, {len(held)} held out ({', '.join(cfg.holdout)})")
+    for src in unheld_sources(real, held):
+        log(f"note: no {src} sequence held out: the held-out figures say nothing about {src}")
     sim: list[LabelledImage] = []
     if cfg.sim_images > 0:
         bar = tqdm(total=cfg.sim_images, desc="rendering", unit="img", leave=False)
@@ -251,8 +350,14 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
     real_s = _Sampler(real, cfg.crop_px, cfg.person_crop_p, rng, **aug)
     sim_s = _Sampler(sim, cfg.crop_px, cfg.person_crop_p, rng, **aug) if sim else None
 
-    model = build_segformer(cfg.arch)
+    model = build_segformer(cfg.arch).to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    scaler = torch.amp.GradScaler("cuda", enabled=amp_dtype is torch.float16)
+    log(
+        f"device {device}"
+        + (f", mixed precision {str(amp_dtype).removeprefix('torch.')}" if amp_dtype else "")
+        + f", {sum(p.numel() for p in model.parameters()) / 1e6:.2f} M parameters"
+    )
     step, elapsed_s = 0, 0.0
     history: list[dict[str, Any]] = []
     if ckpt_path.is_file():
@@ -269,17 +374,21 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
         step, elapsed_s, history = ck["step"], ck["elapsed_s"], ck.get("history", [])
         rng.bit_generator.state = ck["rng"]
         log(f"resumed from {ckpt_path} at step {step}, {elapsed_s / 60:.1f} min")
+    elif cfg.init:
+        _load_init(model, cfg.init)
+        log(f"initialised from {cfg.init}")
 
-    wt = torch.from_numpy(weights)
+    wt = torch.from_numpy(weights).to(device)
     budget_s = cfg.minutes * 60.0
 
     def holdout_eval() -> dict[str, Any]:
         model.eval()
 
         def probs_of(img: npt.NDArray[np.uint8]) -> npt.NDArray[np.float32]:
-            with torch.no_grad():
-                x = torch.from_numpy(prep.prepare(img))
-                return torch.softmax(model(pixel_values=x).logits, 1)[0].numpy()
+            with torch.no_grad(), _autocast(device, amp_dtype):
+                x = torch.from_numpy(prep.prepare(img)).to(device)
+                logits = model(pixel_values=x).logits.float()
+                return torch.softmax(logits, 1)[0].cpu().numpy()
 
         r = evaluate_images(probs_of, held)
         model.train()
@@ -318,6 +427,9 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
     if cfg.deadline_unix and cfg.deadline_unix <= start_unix:
         raise SegmentationError("the training deadline has already passed")
     while elapsed_s < budget_s:
+        if cfg.max_steps and step >= cfg.max_steps:
+            log(f"step cap reached at step {step}, {elapsed_s / 60:.2f} min of training")
+            break
         if cfg.deadline_unix and time.time() >= cfg.deadline_unix:
             log(f"deadline reached at step {step}, {elapsed_s / 60:.1f} min of training")
             break
@@ -328,22 +440,24 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
             img, lab = s.sample()
             xs.append(prep.normalize(img))
             ys.append(lab)
-        x = torch.from_numpy(np.stack(xs))
-        y = torch.from_numpy(np.stack(ys).astype(np.int64))
+        x = torch.from_numpy(np.stack(xs)).to(device, non_blocking=True)
+        y = torch.from_numpy(np.stack(ys).astype(np.int64)).to(device, non_blocking=True)
         for g in opt.param_groups:
             g["lr"] = (
                 _lr_wall(cfg, time.time(), start_unix)
                 if cfg.deadline_unix
                 else _lr_at(cfg, elapsed_s)
             )
-        logits = model(pixel_values=x).logits
-        up = torch.nn.functional.interpolate(
-            logits, size=y.shape[-2:], mode="bilinear", align_corners=False
-        )
-        loss = torch.nn.functional.cross_entropy(up, y, weight=wt, ignore_index=IGNORE)
+        with _autocast(device, amp_dtype):
+            logits = model(pixel_values=x).logits
+            up = torch.nn.functional.interpolate(
+                logits.float(), size=y.shape[-2:], mode="bilinear", align_corners=False
+            )
+            loss = torch.nn.functional.cross_entropy(up, y, weight=wt, ignore_index=IGNORE)
         opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
+        scaler.scale(loss).backward()
+        scaler.step(opt)
+        scaler.update()
         step += 1
         dt = time.perf_counter() - t0
         elapsed_s += dt
@@ -393,7 +507,7 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
             }
         )
     model.eval()
-    folder = save_model_folder(model, out / "model", prep)
+    folder = save_model_folder(model.cpu(), out / "model", prep)
     record = {
         "config": asdict(cfg),
         "steps": step,
@@ -403,6 +517,11 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
         "history": history,
         "holdout": final,
         "model": str(folder),
+        "device": str(device),
+        "amp": str(amp_dtype).removeprefix("torch.") if amp_dtype else None,
+        "weights_bytes": {
+            f.name: f.stat().st_size for f in sorted(folder.iterdir()) if f.is_file()
+        },
     }
     (out / "train_record.json").write_text(json.dumps(record, indent=2) + "\n")
     log(f"wrote {folder} ({step} steps, {elapsed_s / 60:.1f} min)")

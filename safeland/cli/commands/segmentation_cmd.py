@@ -54,6 +54,29 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "over wall time from this run's start to it",
     )
     t.add_argument("--phase", default="", help="a label for this run's history entries")
+    t.add_argument(
+        "--device", default="cpu", help="cpu, cuda, cuda:N or auto (cuda when there is one)"
+    )
+    t.add_argument(
+        "--amp", action="store_true", help="mixed precision on CUDA (bfloat16 where supported)"
+    )
+    t.add_argument(
+        "--max-steps", type=int, default=0, help="stop after this many steps in all (0 = no cap)"
+    )
+    t.add_argument(
+        "--eval-every",
+        type=float,
+        default=3.0,
+        metavar="MIN",
+        help="score the held-out sequences every MIN minutes of training",
+    )
+    t.add_argument(
+        "--init",
+        metavar="FOLDER",
+        default="",
+        help="start from this model folder's weights (same --arch) instead of random ones; "
+        "ignored when OUT/checkpoint.pt is resumed",
+    )
     t.set_defaults(func=run_train)
 
     e = sub.add_parser("eval-segmenter", help="score a segmenter on labelled aerial images")
@@ -111,6 +134,8 @@ def run_train(args: argparse.Namespace) -> int:
 
     if args.minutes <= 0:
         raise SegmentationError("--minutes must be positive")
+    if args.max_steps < 0 or not args.eval_every > 0:
+        raise SegmentationError("--max-steps must be >= 0 and --eval-every positive")
     cfg = TrainConfig(
         data=args.data,
         out=args.out,
@@ -130,6 +155,11 @@ def run_train(args: argparse.Namespace) -> int:
         color_aug=args.color_aug,
         deadline_unix=_deadline(args.until) if args.until else 0.0,
         extra={"phase": args.phase} if args.phase else {},
+        device=args.device,
+        amp=args.amp,
+        max_steps=args.max_steps,
+        eval_every_min=args.eval_every,
+        init=args.init,
     )
     rec = train(cfg, log=lambda s: print(s, file=sys.stderr))
     h = rec.get("holdout") or {}

@@ -198,3 +198,77 @@ def test_color_jitter_changes_colours_not_labels() -> None:
     np.testing.assert_array_equal(la, lb)
     assert a.dtype == b.dtype == np.uint8 and a.shape == b.shape
     assert np.mean(np.abs(a.astype(int) - b.astype(int))) > 1.0
+
+
+def test_train_segmenter_step_cap_device_eval_every_and_init(
+    two_pairs: Path, tiny_folder: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from transformers import SegformerForSemanticSegmentation
+
+    out = tmp_path / "run"
+    args = ["train-segmenter", "--data", str(two_pairs), "--out", str(out), "--arch", "test-micro"]
+    args += ["--batch", "1", "--crop", "64", "--holdout", "graz_seq6", "--minutes", "5"]
+    # a near-zero learning rate: after the capped steps the weights are still the --init ones
+    run = [*args, "--device", "cpu", "--amp", "--max-steps", "2", "--eval-every", "0.0001"]
+    assert main([*run, "--lr", "1e-12", "--init", str(tiny_folder)]) == 0
+    err = capsys.readouterr().err
+    assert "initialised from" in err and "step cap reached at step 2" in err
+    assert "mixed precision is for CUDA only" in err
+    rec = json.loads((out / "train_record.json").read_text())
+    assert rec["steps"] == 2 and rec["device"] == "cpu" and rec["amp"] is None
+    assert len(rec["history"]) == 3  # after each step (--eval-every) and the final score
+    assert set(rec["weights_bytes"]) >= {"model.onnx", "model.safetensors"}
+    a = SegformerForSemanticSegmentation.from_pretrained(str(tiny_folder)).state_dict()
+    b = SegformerForSemanticSegmentation.from_pretrained(str(out / "model")).state_dict()
+    w = "decode_head.classifier.weight"
+    np.testing.assert_allclose(b[w].float().numpy(), a[w].numpy(), rtol=2e-3, atol=1e-3)
+
+    bad = [
+        (["--device", "tpu"], "--device"),
+        (["--max-steps", "-1"], "--max-steps"),
+        (["--eval-every", "0"], "--eval-every"),
+        (["--init", str(tmp_path)], "not a model folder"),
+        (["--holdout", "graz_seq9"], "--holdout graz_seq9: no such sequence"),
+    ]
+    import torch
+
+    if not torch.cuda.is_available():
+        bad.append((["--device", "cuda"], "no CUDA device"))
+    for extra, words in bad:
+        assert main([*args, "--out", str(tmp_path / "bad"), *extra]) == 2
+        e = capsys.readouterr().err.strip()
+        assert e.startswith("safeland: error:") and words in e and "\n" not in e, e
+
+
+def test_holdout_split_is_by_sequence_and_refuses_unknown_names(
+    aerial_root: Path, tmp_path: Path
+) -> None:
+    from safeland.core.errors import SegmentationError
+    from safeland.training.train import load_real, unheld_sources
+
+    # three real sequences of two sources, two frames each; graz_seq6b would catch a prefix match
+    data = tmp_path / "aerial"
+    for src, dst in (
+        ("aeroscapes_seq7", "aeroscapes_seq7"),
+        ("graz_seq6", "graz_seq6"),
+        ("graz_extra", "graz_seq6b"),
+    ):
+        for img in sorted((aerial_root / src / "images").iterdir())[:2]:
+            for sub, path in (
+                ("images", img),
+                ("labels", aerial_root / src / "labels" / (img.stem + ".png")),
+            ):
+                (data / dst / sub).mkdir(parents=True, exist_ok=True)
+                shutil.copy(path, data / dst / sub / path.name)
+
+    real, held = load_real(data, ("graz_seq6",))
+    assert sorted(it.name.split("/")[0] for it in held) == ["graz_seq6"] * 2
+    assert sorted({it.name.split("/")[0] for it in real}) == ["aeroscapes_seq7", "graz_seq6b"]
+    assert not {it.name for it in real} & {it.name for it in held}
+    assert unheld_sources(real, held) == ["aeroscapes"]
+    real, held = load_real(data, ("aeroscapes_seq7", "graz_seq6"))
+    assert len(real) == 2 and len(held) == 4 and unheld_sources(real, held) == []
+
+    # a typo would hold nothing out and score the model on its own training frames
+    with pytest.raises(SegmentationError, match=r"--holdout graz_seq7: no such sequence in .*"):
+        load_real(data, ("aeroscapes_seq7", "graz_seq7"))
