@@ -18,4 +18,5 @@ COMMAND_MODULES: tuple[str, ...] = (
     "safeland.cli.commands.sim_vehicle_cmd",
     "safeland.cli.commands.report_cmd",
     "safeland.cli.commands.export_rerun_cmd",
+    "safeland.cli.commands.serve_cmd",
 )

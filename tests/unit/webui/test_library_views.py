@@ -1,0 +1,90 @@
+"""The review server's pure views: the library table (sorted, filtered, escaped) and the compare
+page (descent profiles and latency tables aligned on touchdown or the first intervention)."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from safeland.analysis.library import FlightSummary, FlightTrack
+from webui.library_store import safe_display_name
+from webui.library_views import compare_html, library_table_html, sort_flights
+
+
+def _flights() -> list[FlightSummary]:
+    return [
+        FlightSummary("a.mcap", "a.mcap", "mcap", outcome="landed", interventions=2,
+                      latency_p95_s=0.41, needs_look=3.0),
+        FlightSummary("b.ulg", "b.ulg", "ulog", outcome="landed", duration_s=6.5, needs_look=0.5),
+        FlightSummary("c.mcap", "c.mcap", "mcap", outcome="aborted", interventions=5,
+                      latency_p95_s=1.2, needs_look=7.0),
+        FlightSummary("junk.bin", "junk.bin", "unknown", status="refused",
+                      message="junk.bin: not a recording", needs_look=1.5),
+    ]  # fmt: skip
+
+
+def test_sort_by_a_figure_puts_flights_without_it_last_either_way() -> None:
+    fl = _flights()
+    down = [f.name for f in sort_flights(fl, "latency p95", descending=True)]
+    up = [f.name for f in sort_flights(fl, "latency p95", descending=False)]
+    assert down[:2] == ["c.mcap", "a.mcap"] and up[:2] == ["a.mcap", "c.mcap"]
+    assert sorted(down[2:]) == sorted(up[2:]) == ["b.ulg", "junk.bin"]
+    look = [f.name for f in sort_flights(fl, "needs a look", descending=True)]
+    assert look == ["c.mcap", "a.mcap", "junk.bin", "b.ulg"]
+    assert [f.name for f in sort_flights(fl, "name", descending=False)] == [
+        "a.mcap", "b.ulg", "c.mcap", "junk.bin"]  # fmt: skip
+
+
+def test_filter_by_outcome_and_refused() -> None:
+    fl = _flights()
+    assert [f.name for f in sort_flights(fl, "name", descending=False, outcome="landed")] == [
+        "a.mcap", "b.ulg"]  # fmt: skip
+    assert [f.name for f in sort_flights(fl, "name", descending=False, outcome="aborted")] == [
+        "c.mcap"
+    ]
+    assert [f.name for f in sort_flights(fl, "name", descending=False, outcome="refused")] == [
+        "junk.bin"
+    ]
+
+
+def test_table_escapes_names_and_marks_refused_rows() -> None:
+    evil = FlightSummary("x<script>.mcap", "x<script>.mcap", "mcap", outcome="landed")
+    html = library_table_html([evil, *_flights()], total=9)
+    assert "<script>" not in html and "x&lt;script&gt;.mcap" in html
+    assert "data-count='5' data-total='9'" in html and "5 of 9 flight(s)" in html
+    rows = re.findall(r"<tr data-name='([^']*)' data-status='(\w+)'", html)
+    assert ("junk.bin", "refused") in rows and ("a.mcap", "ok") in rows
+    assert "refused: junk.bin: not a recording" in html
+    assert "No flights here yet" in library_table_html([], total=0)
+
+
+def _track(name: str, touchdown: float, first: float | None, lat: float) -> FlightTrack:
+    t = np.linspace(0.0, 20.0, 201)
+    h = np.clip(10.0 - 0.5 * t, 0.0, None)
+    xyz = np.stack([t, t * 0.0, h], axis=1)
+    return FlightTrack(
+        name, t, xyz, h, "AGL", touchdown, first, (((first or 0.0) + 1, lat, "pause"),)
+    )
+
+
+def test_compare_aligns_on_the_chosen_point() -> None:
+    a = _track("a.mcap", touchdown=20.0, first=5.0, lat=0.25)
+    b = _track("b.mcap", touchdown=12.0, first=None, lat=0.5)
+    page = compare_html([a, b], align="touchdown")
+    assert "aligned on touchdown" in page and "a.mcap" in page and "b.mcap" in page
+    # the latency rows' times are from each flight's own touchdown: 6 - 20 and 1 - 12
+    assert "<td>-14.00</td><td>0.250</td>" in page and "<td>-11.00</td><td>0.500</td>" in page
+    page = compare_html([a, b], align="first intervention")
+    assert "<td>+1.00</td><td>0.250</td>" in page
+    assert "b.mcap: no first intervention, aligned on its start" in page
+    assert page.count("<h3") == 2 and "<svg" in page
+
+
+def test_display_name_never_carries_a_path() -> None:
+    assert safe_display_name("../../etc/passwd") == "passwd"
+    assert safe_display_name("C:\\flights\\..\\a b.ulg") == "a b.ulg"
+    assert safe_display_name("..") == "upload" and safe_display_name("") == "upload"
+    odd = safe_display_name("flug\u00e4<>|*?\x00name;rm -rf.tlog")
+    assert re.fullmatch(r"[A-Za-z0-9._ -]+", odd) and odd.endswith(".tlog")
+    assert len(safe_display_name("x" * 500)) == 80

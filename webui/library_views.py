@@ -1,0 +1,183 @@
+"""The library page's pure views: the sorted, filtered table and the compare page (HTML strings,
+escaped; ids and data attributes for tests and scripts). No server, no viser: unit-testable."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from html import escape
+from typing import Any
+
+import numpy as np
+
+from safeland.analysis import svg
+from safeland.analysis.library import FlightSummary, FlightTrack
+
+__all__ = [
+    "ALIGN_CHOICES",
+    "COLORS",
+    "SORT_KEYS",
+    "cell",
+    "compare_html",
+    "iframe",
+    "library_table_html",
+    "sort_flights",
+]
+
+#: column label -> (summary attribute, numeric)
+SORT_KEYS: dict[str, tuple[str, bool]] = {
+    "needs a look": ("needs_look", True),
+    "name": ("name", False),
+    "date": ("date", False),
+    "format": ("format", False),
+    "vehicle": ("vehicle", False),
+    "duration": ("duration_s", True),
+    "outcome": ("outcome", False),
+    "interventions": ("interventions", True),
+    "latency p95": ("latency_p95_s", True),
+    "false positives": ("false_positives", True),
+}
+ALIGN_CHOICES = ("touchdown", "first intervention")
+#: one colour per compared flight, in order
+COLORS = ("#1f6feb", "#cf222e", "#2da44e", "#8250df", "#d4a72c", "#0a8f8f", "#bf3989", "#fb8500")
+
+
+def cell(v: Any, nd: int = 2) -> str:
+    """A table cell: "-" for a figure that does not apply, floats to `nd` decimals."""
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.{nd}f}"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    return str(v)
+
+
+def sort_flights(
+    flights: Sequence[FlightSummary], key: str, *, descending: bool, outcome: str = "all"
+) -> list[FlightSummary]:
+    """Filter by outcome ("all", "refused" or an outcome) and sort by a `SORT_KEYS` column
+    (figures that do not apply sort last either way)."""
+    if outcome == "refused":
+        rows = [f for f in flights if f.status != "ok"]
+    elif outcome != "all":
+        rows = [f for f in flights if f.status == "ok" and f.outcome == outcome]
+    else:
+        rows = list(flights)
+    attr, numeric = SORT_KEYS.get(key, SORT_KEYS["needs a look"])
+    have = [f for f in rows if getattr(f, attr) not in (None, "")]
+    missing = [f for f in rows if getattr(f, attr) in (None, "")]
+
+    def sort_key(f: FlightSummary) -> tuple[Any, str]:
+        v = getattr(f, attr)
+        return (v if numeric else str(v).lower()), f.name
+
+    have.sort(key=sort_key, reverse=descending)
+    return have + sorted(missing, key=lambda f: f.name)
+
+
+def library_table_html(flights: Sequence[FlightSummary], *, total: int) -> str:
+    """The library table (escaped; ids and data attributes for tests and scripts)."""
+    head = ["flight", "date", "vehicle", "format", "duration s", "outcome", "interv.",
+            "lat. p95 s", "false pos.", "camera", "look"]  # fmt: skip
+    rows = []
+    for f in flights:
+        state = "ok" if f.status == "ok" else "refused"
+        outcome = f.outcome if f.status == "ok" else f"refused: {f.message}"
+        rows.append(
+            f"<tr data-name='{escape(f.name, quote=True)}' data-status='{state}' "
+            f"title='{escape(f.message, quote=True)}'>"
+            + "".join(
+                f"<td>{escape(c)}</td>"
+                for c in (
+                    f.name,
+                    f.date[:16].replace("T", " "),
+                    f.vehicle[:28],
+                    f.format,
+                    cell(f.duration_s, 1),
+                    outcome,
+                    cell(f.interventions),
+                    cell(f.latency_p95_s, 3),
+                    cell(f.false_positives),
+                    "yes" if f.has_camera else "no",
+                    cell(f.needs_look, 1),
+                )
+            )  # fmt: skip
+            + "</tr>"
+        )
+    style = (
+        "<style>#sl-library table{border-collapse:collapse;font-size:11px}"
+        "#sl-library td,#sl-library th{border:1px solid #ddd;padding:2px 4px;text-align:left}"
+        "#sl-library tr[data-status=refused]{color:#cf222e}</style>"
+    )
+    ths = "".join(f"<th>{escape(h)}</th>" for h in head)
+    empty = "" if rows else "<p>No flights here yet: upload one, or copy files into the folder.</p>"
+    return (
+        f"{style}<div id='sl-library' data-count='{len(rows)}' data-total='{total}' "
+        f"style='overflow-x:auto;max-height:420px;overflow-y:auto'>"
+        f"<div>{len(rows)} of {total} flight(s)</div>"
+        f"<table><thead><tr>{ths}</tr></thead><tbody>{''.join(rows)}</tbody></table>{empty}</div>"
+    )
+
+
+def _align_t(t: FlightTrack, align: str) -> float | None:
+    return t.first_intervention_t_s if align == "first intervention" else t.touchdown_t_s
+
+
+def compare_html(tracks: Sequence[FlightTrack], *, align: str) -> str:
+    """Descent profiles (height against time from the alignment point) and the latency tables
+    side by side, as one offline page."""
+    from safeland.analysis.html import page
+
+    series, notes = [], []
+    for i, t in enumerate(tracks):
+        t0 = _align_t(t, align)
+        if t0 is None:
+            notes.append(f"{t.name}: no {align}, aligned on its start")
+            t0 = 0.0
+        ok = np.isfinite(t.height_m)
+        step = max(1, int(ok.sum()) // 1500)
+        xs = (t.t_s[ok] - t0)[::step].tolist()
+        ys = t.height_m[ok][::step].tolist()
+        series.append(svg.Series(xs, ys, color=COLORS[i % len(COLORS)], label=t.name))
+    legend = [(s.color, s.label) for s in series]
+    plot = svg.line_plot(
+        series,
+        legend=legend,
+        markers=[svg.Marker(0.0, "#333", align, dash=True)],
+        title=f"Descent profiles, aligned on {align}",
+        x_label=f"s from {align}",
+        y_label="height m",
+    )
+    cols = []
+    for i, t in enumerate(tracks):
+        t0 = _align_t(t, align) or 0.0
+        rows = (
+            "".join(
+                f"<tr><td>{ts - t0:+.2f}</td><td>{cell(lat, 3)}</td><td>{escape(resp)}</td></tr>"
+                for ts, lat, resp in t.latencies
+            )
+            or "<tr><td colspan='3'>no intrusions</td></tr>"
+        )
+        cols.append(
+            f"<div style='flex:1;min-width:220px'><h3 style='color:{COLORS[i % len(COLORS)]}'>"
+            f"{escape(t.name)}</h3><div class='note'>height: {escape(t.height_source)}; "
+            f"touchdown {cell(t.touchdown_t_s, 1)} s, first intervention "
+            f"{cell(t.first_intervention_t_s, 1)} s</div><table><thead><tr><th>t s</th>"
+            f"<th>latency s</th><th>response</th></tr></thead><tbody>{rows}</tbody></table></div>"
+        )
+    body = (
+        "<h1>Compare flights</h1>"
+        + "".join(f"<p class='note'>{escape(n)}</p>" for n in notes)
+        + plot
+        + "<h2>Response latencies</h2><div id='sl-compare-latency' "
+        "style='display:flex;gap:12px;flex-wrap:wrap'>" + "".join(cols) + "</div>"
+    )
+    return page("SafeLand: compare flights", body)
+
+
+def iframe(doc: str, *, height: int = 640) -> str:
+    """A self-contained page inside the panel (srcdoc: no URL, its CSS kept to itself)."""
+    return (
+        f"<iframe class='sl-report' sandbox='' srcdoc=\"{escape(doc, quote=True)}\" "
+        f"style='width:100%;height:{height}px;border:1px solid #ddd;background:white'></iframe>"
+    )
