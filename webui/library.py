@@ -266,6 +266,10 @@ class LibraryApp:
         iface.register_handler(
             _messages.FileTransferStartUpload, lambda cid, msg, v=v: self._on_transfer(v, msg)
         )
+        # a client that sends more than it declared (or than the limit) is cut off at that part
+        iface.register_handler(
+            _messages.FileTransferPart, lambda cid, msg, v=v: self._on_part(v, msg)
+        )
 
     @staticmethod
     def _status_html(text: str, state: str, el: str = "sl-upload-status") -> str:
@@ -302,6 +306,25 @@ class LibraryApp:
             self.log(f"safeland: upload refused: {why}")
         elif int(msg.size_bytes) > 0:  # an empty file is finished (and refused) at once
             self._set_status(v, f"{display}: receiving {int(msg.size_bytes) / 1e6:.1f} MB", "busy")
+
+    def _on_part(self, v: _ClientView, msg: Any) -> None:
+        """A part arrived (viser buffered it): drop the transfer once it holds more bytes than it
+        declared or than the limit, so a lying client cannot fill the server's memory."""
+        states = v.client.gui._current_file_upload_states
+        st = states.get(msg.transfer_uuid)
+        if st is None:
+            return
+        got = int(st["transferred_bytes"])
+        if got <= min(int(st["total_bytes"]), self.store.max_bytes):
+            return
+        states.pop(msg.transfer_uuid, None)
+        display = safe_display_name(str(st["filename"]))
+        why = (
+            f"{display}: sent {got} bytes, more than the {int(st['total_bytes'])} it declared "
+            "(or the upload limit); nothing was stored"
+        )
+        self._set_status(v, why, "refused")
+        self.log(f"safeland: upload refused: {why}")
 
     def _on_upload(self, v: _ClientView) -> None:
         f = v.handles["upload"].value

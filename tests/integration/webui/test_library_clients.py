@@ -1,0 +1,252 @@
+"""The review server over its websocket, as a scripted client (no browser) sends it: a client
+that disconnects mid-upload leaves nothing in DIR and the server keeps serving; a client that sends
+more than it declared is cut off; with a token, uploads need it; a campaign's RESULTS.json opens its
+report, a recording its replay page (with a link back to the library), and the fleet report."""
+
+from __future__ import annotations
+
+import shutil
+import time
+import urllib.request
+import uuid
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import pytest
+
+from tests.conftest import REPO
+from tests.integration.security.viser_client import PageClient
+from webui.library import LibraryApp, build_library
+from webui.library_store import TMP_DIR, UPLOAD_DIR
+
+pytestmark = pytest.mark.timeout(300)
+PART = 512 * 1024  # what the page's upload button sends per part
+TOKEN = "a-long-enough-token"
+
+
+def _wait(cond: Callable[[], bool], timeout_s: float, what: str) -> None:
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        if cond():
+            return
+        time.sleep(0.05)
+    pytest.fail(f"timed out after {timeout_s:.0f} s waiting for {what}")
+
+
+class Page:
+    """A scripted browser on the library page: its elements and the latest content of each."""
+
+    def __init__(self, app: LibraryApp) -> None:
+        self.c = PageClient(app.port)
+        self.c.find("Upload a flight")
+
+    def html(self, marker: str) -> str:
+        """The latest content of the HTML element whose first content held `marker`."""
+        self.c.pump(0.05)
+        for uid, m in self.c.elements.items():
+            first = str(m.get("props", {}).get("content", ""))
+            if marker in first:
+                latest = first
+                for u in self.c.updates:
+                    if u.get("uuid") == uid and "content" in u.get("updates", {}):
+                        latest = str(u["updates"]["content"])
+                return latest
+        raise LookupError(marker)
+
+    def wait_html(self, marker: str, has: str, timeout_s: float = 60) -> str:
+        """Wait until that element's content holds `has`; returns that content."""
+        seen = [""]
+
+        def holds() -> bool:
+            seen[0] = self.html(marker)
+            return has in seen[0]
+
+        _wait(holds, timeout_s, f"{has!r} in {marker}")
+        return seen[0]
+
+    def send(self, msg: dict[str, Any]) -> None:
+        self.c.ws.send(msgspec.msgpack.encode(msg))
+
+    def start_upload(self, name: str, size: int, parts: int) -> str:
+        tid = uuid.uuid4().hex
+        self.send({"type": "FileTransferStartUpload", "source_component_uuid":
+                   self.c.find("Upload a flight"), "transfer_uuid": tid, "filename": name,
+                   "mime_type": "application/octet-stream", "part_count": parts,
+                   "size_bytes": size})  # fmt: skip
+        return tid
+
+    def part(self, tid: str, i: int, content: bytes) -> None:
+        self.send({"type": "FileTransferPart", "source_component_uuid":
+                   self.c.find("Upload a flight"), "transfer_uuid": tid, "part_index": i,
+                   "content": content})  # fmt: skip
+
+    def upload(self, name: str, data: bytes) -> None:
+        chunks = [data[i : i + PART] for i in range(0, len(data), PART)]
+        tid = self.start_upload(name, len(data), len(chunks))
+        for i, ch in enumerate(chunks):
+            self.part(tid, i, ch)
+
+    def choose(self, label: str, value: str) -> None:
+        """Pick `value` in the dropdown `label` (a folder may share the label)."""
+        self.c.pump(0.1)
+        [uid] = [u for u, m in self.c.elements.items() if m["type"] == "GuiDropdownMessage"
+                 and m["props"].get("label") == label]  # fmt: skip
+        _wait(lambda: value in self._options(uid), 10, f"{value!r} among the choices")
+        self.c.send_update(uid, {"value": value})
+
+    def _options(self, uid: str) -> list[str]:
+        self.c.pump(0.05)
+        opts = list(self.c.elements[uid]["props"].get("options", ()))
+        for u in self.c.updates:
+            if u.get("uuid") == uid and "options" in u.get("updates", {}):
+                opts = list(u["updates"]["options"])
+        return [str(o) for o in opts]
+
+    def click(self, label: str) -> None:
+        self.c.click(self.c.find(label))
+
+
+def _contents(d: Path) -> list[str]:
+    """What DIR holds besides the index."""
+    return sorted(
+        p.relative_to(d).as_posix()
+        for p in d.rglob("*")
+        if p.is_file() and not p.name.startswith(".safeland-library")
+    )
+
+
+@pytest.fixture
+def lib(tmp_path: Path) -> Iterator[Callable[..., LibraryApp]]:
+    apps: list[LibraryApp] = []
+
+    def start(**kw: Any) -> LibraryApp:
+        d = tmp_path / f"lib{len(apps)}"
+        d.mkdir()
+        for name in kw.pop("files", ()):
+            shutil.copy(name, d / Path(name).name)
+        app = build_library(d, port=0, rescan_s=0, **kw)
+        apps.append(app)
+        _wait(lambda: not app._scanner.is_alive(), 120, "the first scan")
+        return app
+
+    try:
+        yield start
+    finally:
+        for a in apps:
+            a.stop()
+
+
+def _get(url: str) -> int:
+    with urllib.request.urlopen(url, timeout=10) as r:
+        return int(r.status)
+
+
+def test_a_client_that_leaves_mid_upload_leaves_nothing_and_the_server_keeps_serving(
+    lib: Callable[..., LibraryApp], shared_dir: Path
+) -> None:
+    app = lib()
+    d = app.index.root
+    data = (shared_dir / "data/logs/ardupilot_vtol.tlog").read_bytes()
+    assert len(data) > PART  # two parts: the first is sent, then the tab is closed
+    p = Page(app)
+    tid = p.start_upload("vtol.tlog", len(data), 2)
+    p.part(tid, 0, data[:PART])
+    p.wait_html("sl-upload-status", "receiving 1.0 MB")
+    p.c.close()
+    _wait(lambda: not app._views, 10, "the server to see the client go")
+    assert _contents(d) == [] and not (d / UPLOAD_DIR).exists()
+    assert _get(app.url) == 200 and app.index.summaries() == []
+
+    # the next client's upload of the same file goes through, whole
+    q = Page(app)
+    q.upload("vtol.tlog", data)
+    status = q.wait_html("sl-upload-status", "stored as")
+    assert "vtol.tlog: stored as uploads/" in status and "(tlog)" in status
+    [stored] = _contents(d)
+    assert (d / stored).read_bytes() == data and not any((d / TMP_DIR).iterdir())
+    q.c.close()
+
+
+def test_a_client_that_sends_more_than_it_declared_is_cut_off(
+    lib: Callable[..., LibraryApp], shared_dir: Path
+) -> None:
+    app = lib(max_upload_mb=2)
+    p = Page(app)
+    tid = p.start_upload("small.tlog", 1000, 3)
+    p.part(tid, 0, b"\xfe" * PART)
+    status = p.wait_html("sl-upload-status", "data-state='refused'")
+    assert f"small.tlog: sent {PART} bytes, more than the 1000 it declared" in status
+    p.part(tid, 1, b"\xfe" * PART)  # the rest of the transfer is ignored
+    p.part(tid, 2, b"\xfe" * 10)
+    p.c.pump(0.5)
+    assert _contents(app.index.root) == [] and app.index.summaries() == []
+    # the same connection can still upload a real file
+    p.upload("bin.bin", (shared_dir / "data/logs/ardupilot_pymavlink_test.bin").read_bytes())
+    assert "stored as uploads/" in p.wait_html("sl-upload-status", "data-state='ok'")
+    p.c.close()
+
+
+def test_with_a_token_uploads_need_it(lib: Callable[..., LibraryApp], shared_dir: Path) -> None:
+    app = lib(upload_token=TOKEN)
+    d = app.index.root
+    data = (shared_dir / "data/logs/px4_sample_log_small.ulg").read_bytes()
+    p = Page(app)
+    p.upload("px4.ulg", data)
+    status = p.wait_html("sl-upload-status", "data-state='refused'")
+    assert "px4.ulg: uploads on this server need the upload token" in status
+    p.c.send_update(p.c.find("Upload token"), {"value": TOKEN[:-1] + "X"})
+    p.c.pump(0.3)
+    p.upload("px4.ulg", data)
+    _wait(lambda: p.html("sl-upload-status").count("need the upload token") == 1, 10, "refusal")
+    p.c.pump(0.5)
+    assert _contents(d) == []
+
+    p.c.send_update(p.c.find("Upload token"), {"value": TOKEN})
+    p.wait_html("sl-upload-status", "token accepted")
+    p.upload("px4.ulg", data)
+    assert "px4.ulg: stored as uploads/" in p.wait_html("sl-upload-status", "stored as")
+    assert len(_contents(d)) == 1
+    # another browser has not typed it: its uploads are still refused
+    q = Page(app)
+    q.upload("px4.ulg", data)
+    assert "need the upload token" in q.wait_html("sl-upload-status", "data-state='refused'")
+    assert len(_contents(d)) == 1
+    p.c.close()
+    q.c.close()
+
+
+def test_open_a_campaign_a_recording_and_the_fleet_report(
+    lib: Callable[..., LibraryApp],
+) -> None:
+    app = lib(files=[REPO / "tests/unit/analysis/data/truth_excerpt_results.json",
+                     REPO / "replays/clean_landing.mcap"])  # fmt: skip
+    p = Page(app)
+    p.wait_html("sl-library", "data-total='2'")
+    p.choose("Flight", "truth_excerpt_results.json")
+    p.click("Open")
+    view = p.wait_html("sl-view", "data-kind='campaign'")
+    assert "iframe" in view and "srcdoc" in view and "success" in view.lower()
+    p.click("Back to library")
+    _wait(lambda: "data-kind" not in p.html("sl-view"), 10, "back to the library")
+
+    p.choose("Flight", "clean_landing.mcap")
+    p.click("Open")
+    view = p.wait_html("sl-view", "data-kind='replay'", 120)
+    url = view.split("href='")[1].split("'")[0]
+    assert url.startswith("http://127.0.0.1:") and url != app.url and _get(url) == 200
+    child = PageClient(int(url.rsplit(":", 1)[1].strip("/")))
+    try:
+        child.pump(1.0)
+        contents = [str(m["props"].get("_markdown", "")) for m in child.elements.values()]
+        backs = [c for c in contents if "Back to the library" in c]
+        assert backs == [f"[← Back to the library]({app.url})"]
+    finally:
+        child.close()
+
+    p.click("Back to library")
+    p.click("Fleet report")
+    view = p.wait_html("sl-view", "data-kind='fleet'")
+    assert "clean_landing.mcap" in view and "truth_excerpt_results.json" in view
+    p.c.close()
