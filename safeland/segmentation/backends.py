@@ -78,6 +78,17 @@ class _ModelSegmenter:
         return Segmentation(probs, frame.camera.resized(probs.shape[2], probs.shape[1]))
 
 
+def _model_type(config: Path) -> str | None:
+    """config.json's model_type; None where it does not say (from_pretrained then says why)."""
+    import json
+
+    try:
+        kind = json.loads(config.read_text(encoding="utf-8")).get("model_type")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return kind if isinstance(kind, str) else None
+
+
 class SegformerSegmenter(_ModelSegmenter):
     """SegformerForSemanticSegmentation from a local `save_pretrained` folder.
 
@@ -105,6 +116,12 @@ class SegformerSegmenter(_ModelSegmenter):
             raise SegmentationError(
                 f"segformer: no checkpoint at {p} "
                 "(expected a save_pretrained folder with config.json)"
+            )
+        kind = _model_type(p / "config.json")
+        if kind is not None and kind != "segformer":
+            # from_pretrained would load it anyway and fail on the weights' shapes
+            raise SegmentationError(
+                f"segformer: {p} holds a {kind!r} model, not a SegFormer (config.json model_type)"
             )
         self.prep = Preprocessing.load(p)
         try:

@@ -123,3 +123,16 @@ def test_missing_model_path(
     missing = tmp_path / "nope"
     assert main(["eval-segmenter", str(two_pairs), "--model", str(missing)]) == 2
     assert f"{missing}: no such model file or folder" in _one_line(capsys)
+
+
+def test_model_folder_of_another_architecture(
+    two_pairs: Path, tiny_folder: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # a save_pretrained folder whose config names another model type, with real weights in it
+    model = tmp_path / "bert"
+    shutil.copytree(tiny_folder, model)
+    (model / "model.onnx").unlink()
+    (model / "config.json").write_text('{"model_type": "bert", "hidden_size": 8}')
+    assert main(["eval-segmenter", str(two_pairs), "--model", str(model)]) == 2
+    err = _one_line(capsys)
+    assert f"{model} holds a 'bert' model, not a SegFormer" in err, err
