@@ -2,7 +2,9 @@
 
 The 3D track coloured by mode with the touchdowns, the vehicle at the timeline's time, a mode
 band on the timeline, plots of height and vertical / horizontal speed, the events; the pipeline
-panel says "no camera in this log: telemetry review only" instead of standing empty.
+panel says "no camera in this log: telemetry review only" instead of standing empty. The 2D
+operator map (`webui.map_panel`, the other pages' map and 3D toggle) shows the whole track there
+is no semantic map to draw, with the touchdowns and the vehicle at the timeline's time.
 """
 
 from __future__ import annotations
@@ -19,9 +21,12 @@ import viser
 from safeland.analysis import svg
 from safeland.analysis.telemetry_review import TelemetryReview, review_log
 from safeland.core.errors import ConfigError
+from safeland.core.geometry import rot_from_quat, yaw_from_rot
 from safeland.recording.autopilot_log import AutopilotLog, read_autopilot_log
 from webui import guard
 from webui.app import check_port_free
+from webui.map2d import render_track2d
+from webui.map_panel import Map2DPanel
 from webui.network import default_policy, serving
 
 __all__ = ["NO_CAMERA", "LogReplayApp", "build_log_replay", "mode_colors"]
@@ -143,6 +148,8 @@ def build_log_replay(
         + f"; height: {escape(review.height_source or 'none')}"
     )
     gui.add_markdown(head)
+    with gui.add_folder("Map", expand_by_default=True):
+        h["map2d"] = map2d = Map2DPanel(server)
     with gui.add_folder("Pipeline", expand_by_default=True):
         h["no_camera"] = gui.add_markdown(f"*{NO_CAMERA}*")
     with gui.add_folder("Timeline", expand_by_default=True):
@@ -196,7 +203,41 @@ def build_log_replay(
             + "</table>"
         )
 
+    # the 2D map: the whole track in its mode colours, the touchdowns, the vehicle at t
+    track_xy = log.xyz_m[:, :2] if log.has_position else np.zeros((0, 2))
+    seg_rgb = _track_segments(log, review)[1][:, 0] if len(track_xy) >= 2 else None
+    tds = [(td["x_m"], td["y_m"]) for td in review.touchdowns if td["x_m"] is not None]
+    td_xy = np.asarray(tds, dtype=np.float64).reshape(-1, 2)
+    now_t = [0.0]
+
+    def draw_map(t_s: float) -> None:
+        xy: tuple[float, float] | None = None
+        yaw = float("nan")
+        if log.has_position:
+            p = log.position_at(t_s)
+            if p is not None:
+                xy = (float(p[0]), float(p[1]))
+            i = int(np.clip(np.searchsorted(log.pose_t_s, t_s), 0, log.pose_t_s.size - 1))
+            q = log.quat_wxyz[i] if log.quat_wxyz.size else np.full(4, np.nan)
+            if np.all(np.isfinite(q)):
+                yaw = yaw_from_rot(rot_from_quat(*(float(v) for v in q)))
+        m = render_track2d(
+            track_xy,
+            seg_rgb,
+            xy,
+            yaw,
+            orientation=map2d.up,
+            size_px=map2d.size_px,
+            touchdowns_xy_m=td_xy,
+        )
+        map2d.last_map = m
+        map2d.publish(m.rgb)
+
+    map2d.on_orientation = lambda: draw_map(now_t[0])
+
     def show(t_s: float) -> None:
+        now_t[0] = t_s
+        draw_map(t_s)
         mode = _mode_at(review, t_s)
         hh = log.height_at(t_s)
         h["now"].content = f"mode **{mode or '-'}**, height {hh:.1f} m" if hh == hh else mode

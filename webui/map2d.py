@@ -31,11 +31,13 @@ from webui.snapshot import Snapshot
 __all__ = [
     "ORIENTATIONS",
     "Map2D",
+    "Map2DBuffers",
     "Map2DEncoder",
     "Orientation",
     "encode_map2d",
     "nice_scale_m",
     "render_map2d",
+    "render_track2d",
     "view_affine",
 ]
 
@@ -91,6 +93,24 @@ class Map2D:
         """Image coordinates (u right, v down) of a world point."""
         u, v = self.A_px_world @ np.array([x_m, y_m, 1.0])
         return float(u), float(v)
+
+
+class Map2DBuffers:
+    """The arrays one render writes into, kept between renders of the same size (no allocation
+    per frame). The image returned by a render that was given buffers *is* `rgb`: copy it (or
+    keep two `Map2DBuffers` and alternate) to keep it past the next render.
+
+    Attributes:
+        ids: (size_px, size_px) uint8 class ids warped into the window.
+        rgba32: (size_px, size_px) uint32 packed RGBA of those ids.
+        rgb: (size_px, size_px, 3) uint8 the image.
+    """
+
+    def __init__(self, size_px: int) -> None:
+        self.size_px = size_px
+        self.ids = np.empty((size_px, size_px), dtype=np.uint8)
+        self.rgba32 = np.empty((size_px, size_px), dtype=np.uint32)
+        self.rgb = np.empty((size_px, size_px, 3), dtype=np.uint8)
 
 
 def view_affine(
@@ -195,6 +215,7 @@ def render_map2d(
     window_m: float = 60.0,
     guard_m: float = 0.0,
     show_people: bool = True,
+    buffers: Map2DBuffers | None = None,
 ) -> Map2D:
     """Draw the operator map of one snapshot.
 
@@ -205,6 +226,7 @@ def render_map2d(
         window_m: the ground the image spans, metres, centred on the drone.
         guard_m: width of the guard ring around the selected spot's r_safe disc (0: none).
         show_people: draw simulator-truth people (when the snapshot has them).
+        buffers: arrays of this size to draw into (the returned image is then `buffers.rgb`).
 
     Returns:
         The image and the transform it was drawn with.
@@ -213,6 +235,10 @@ def render_map2d(
         raise ValueError(f"render_map2d: orientation must be one of {ORIENTATIONS}")
     if not (size_px >= 64 and window_m > 0):
         raise ValueError("render_map2d: size_px must be >= 64 and window_m > 0")
+    if buffers is None:
+        buffers = Map2DBuffers(size_px)
+    elif buffers.size_px != size_px:
+        raise ValueError("render_map2d: buffers of another size")
     T = np.asarray(s.T_world_body, dtype=np.float64)
     x_d, y_d = float(T[0, 3]), float(T[1, 3])
     yaw = yaw_from_rot(T[:3, :3])
@@ -227,22 +253,21 @@ def render_map2d(
         # cell (c, r) has its centre at world (ox + (c + 0.5) cell, oy + (r + 0.5) cell)
         C = np.array([[cell, 0.0, ox + 0.5 * cell], [0.0, cell, oy + 0.5 * cell], [0, 0, 1]])
         M = A @ C
-        ids_mat = cv2.warpAffine(
+        cv2.warpAffine(
             np.ascontiguousarray(s.map_classes, dtype=np.uint8),
             M,
             (size_px, size_px),
+            dst=buffers.ids,
             flags=cv2.INTER_NEAREST,
             borderMode=cv2.BORDER_CONSTANT,
             borderValue=UNKNOWN,
         )
-        ids = np.asarray(ids_mat, dtype=np.uint8)
-        rgba = np.take(_LUT_RGBA32, ids).view(np.uint8).reshape(size_px, size_px, 4)
-        img: npt.NDArray[np.uint8] = np.asarray(
-            cv2.cvtColor(rgba, cv2.COLOR_RGBA2RGB), dtype=np.uint8
-        )
+        np.take(_LUT_RGBA32, buffers.ids, out=buffers.rgba32)
+        rgba = buffers.rgba32.view(np.uint8).reshape(size_px, size_px, 4)
+        cv2.cvtColor(rgba, cv2.COLOR_RGBA2RGB, dst=buffers.rgb)
     else:
-        img = np.empty((size_px, size_px, 3), dtype=np.uint8)
-        img[:] = UNKNOWN_CELL_RGB
+        buffers.rgb[:] = UNKNOWN_CELL_RGB
+    img = buffers.rgb
 
     # -- the camera footprint and the track (under the spots and the drone)
     try:
@@ -300,9 +325,26 @@ def render_map2d(
             cv2.circle(img, p, _r(7), (0, 0, 0), -1, cv2.LINE_AA, _SHIFT)
             cv2.circle(img, p, _r(5), (255, 255, 255), -1, cv2.LINE_AA, _SHIFT)
             cv2.circle(img, p, _r(2), (255, 0, 0), -1, cv2.LINE_AA, _SHIFT)
-    # the drone: an arrow along its heading, drawn in image space (a fixed size at any zoom)
-    ang = yaw - up  # heading relative to image up, counter-clockwise
-    cu = cv = (size_px - 1) / 2.0
+    cu = (size_px - 1) / 2.0
+    _drone_arrow(img, (cu, cu), yaw - up)
+    bar_m, bar_px, bar_uv = _scale_bar(img, k)
+    _north_arrow(img, orientation, up)
+    return Map2D(
+        rgb=img,
+        A_px_world=A,
+        px_per_m=k,
+        orientation=orientation,
+        up_rad=up,
+        scale_bar_m=bar_m,
+        scale_bar_px=bar_px,
+        scale_bar_uv=bar_uv,
+    )
+
+
+def _drone_arrow(img: npt.NDArray[np.uint8], centre_uv: tuple[float, float], ang: float) -> None:
+    """The drone: an arrow along its heading (`ang`: heading relative to image up, counter-
+    clockwise), drawn in image space (a fixed size at any zoom)."""
+    cu, cv = centre_uv
     fwd = np.array([-math.sin(ang), -math.cos(ang)])  # image direction of the heading
     left = np.array([-fwd[1], fwd[0]])
     tri = np.array(
@@ -313,9 +355,14 @@ def render_map2d(
     cv2.fillPoly(img, [tri_fp], DRONE_RGB, cv2.LINE_AA, _SHIFT)
     cv2.polylines(img, [tri_fp], True, (255, 255, 255), 1, cv2.LINE_AA, _SHIFT)
 
-    # -- scale bar (bottom left) and north arrow (top right)
-    bar_m = nice_scale_m(k, size_px / 4)
-    bar_px = int(round(bar_m * k))
+
+def _scale_bar(
+    img: npt.NDArray[np.uint8], px_per_m: float
+) -> tuple[float, int, tuple[int, int, int]]:
+    """The scale bar, bottom left: (metres, pixels, (first column, last column, row))."""
+    size_px = img.shape[0]
+    bar_m = nice_scale_m(px_per_m, size_px / 4)
+    bar_px = max(1, int(round(bar_m * px_per_m)))
     u0, v_bar = 12, size_px - 14
     cv2.rectangle(img, (u0 - 6, v_bar - 22), (u0 + bar_px + 6, v_bar + 6), (255, 255, 255), -1)
     img[v_bar - 1 : v_bar + 2, u0 : u0 + bar_px] = SCALE_BAR_RGB
@@ -325,6 +372,12 @@ def render_map2d(
     cv2.putText(
         img, label, (u0, v_bar - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA
     )
+    return bar_m, bar_px, (u0, u0 + bar_px - 1, v_bar)
+
+
+def _north_arrow(img: npt.NDArray[np.uint8], orientation: Orientation, up: float) -> None:
+    """The north arrow (top right) and the orientation's name (top left)."""
+    size_px = img.shape[0]
     na = math.pi / 2 - up  # north relative to image up, counter-clockwise
     nc = np.array([size_px - 26.0, 30.0])
     nd = np.array([-math.sin(na), -math.cos(na)])
@@ -339,6 +392,89 @@ def render_map2d(
     n_at = np.clip(n_at, 8, size_px - 8)
     _text(img, "N", (int(n_at[0]) - 5, int(n_at[1]) + 5))
     _text(img, "north up" if orientation == "north" else "heading up", (8, 18))
+
+
+#: the track map's background (no semantic map: only the flight)
+TRACK_BACKGROUND_RGB = (246, 246, 242)
+TOUCHDOWN_RGB = (207, 34, 46)
+
+
+def render_track2d(
+    track_xy_m: npt.NDArray[np.float64],
+    segment_rgb: npt.NDArray[np.uint8] | None,
+    vehicle_xy_m: tuple[float, float] | None,
+    yaw_rad: float,
+    *,
+    orientation: Orientation = "north",
+    size_px: int = 480,
+    touchdowns_xy_m: npt.NDArray[np.float64] | None = None,
+    min_window_m: float = 60.0,
+) -> Map2D:
+    """The operator map of a flight without a semantic map (an autopilot log): the whole track
+    (each segment in its colour, e.g. the flight mode's), touchdowns, the vehicle, a scale bar.
+
+    The window is fixed for the flight: centred on the track's bounding box and as wide as its
+    diagonal (at least `min_window_m`), so the whole track stays in view at any heading.
+
+    Args:
+        track_xy_m: (N, 2) ENU positions, metres (NaN rows are skipped).
+        segment_rgb: (N-1, 3) colour of each segment, or None (one colour).
+        vehicle_xy_m: the vehicle's position now, or None (not drawn).
+        yaw_rad: its heading (ENU, 0 = east, counter-clockwise).
+        orientation: "north" or "heading" (the vehicle's heading up).
+        size_px: the square image's side, pixels.
+        touchdowns_xy_m: (K, 2) touchdown points, drawn as red crosses.
+        min_window_m: the smallest window, metres.
+    """
+    if orientation not in ORIENTATIONS:
+        raise ValueError(f"render_track2d: orientation must be one of {ORIENTATIONS}")
+    if not (size_px >= 64 and min_window_m > 0):
+        raise ValueError("render_track2d: size_px must be >= 64 and min_window_m > 0")
+    xy = np.asarray(track_xy_m, dtype=np.float64).reshape(-1, 2)
+    ok: npt.NDArray[np.bool_] = np.asarray(np.isfinite(xy).all(axis=1))
+    if ok.any():
+        lo, hi = xy[ok].min(axis=0), xy[ok].max(axis=0)
+        centre = (float(lo[0] + hi[0]) / 2, float(lo[1] + hi[1]) / 2)
+        window = max(min_window_m, 1.1 * float(np.hypot(*(hi - lo))))
+    else:
+        centre, window = (0.0, 0.0), min_window_m
+    if not math.isfinite(yaw_rad):  # no attitude: drawn pointing north
+        yaw_rad = math.pi / 2
+    up = math.pi / 2 if orientation == "north" else yaw_rad
+    k = size_px / window
+    A = view_affine(centre, up, k, size_px)
+    img = np.empty((size_px, size_px, 3), dtype=np.uint8)
+    img[:] = TRACK_BACKGROUND_RGB
+    if len(xy) >= 2:
+        pts = _pts(A, np.where(ok[:, None], xy, 0.0)).reshape(-1, 2)
+        if segment_rgb is None:
+            cols = np.broadcast_to(np.array(TRACK_RGB, dtype=np.uint8), (len(xy) - 1, 3))
+        else:
+            cols = np.asarray(segment_rgb, dtype=np.uint8).reshape(-1, 3)
+        # one polyline per run of one colour (a log has a few modes, thousands of points)
+        seg_ok = ok[:-1] & ok[1:]
+        code = np.where(seg_ok, cols.astype(np.int64) @ np.array([1, 256, 65536]), -1)
+        starts = np.flatnonzero(np.r_[True, code[1:] != code[:-1]])
+        ends = np.r_[starts[1:], len(code)]
+        for i, j in zip(starts.tolist(), ends.tolist()):
+            if code[i] < 0:
+                continue
+            rgb = tuple(int(c) for c in cols[i])
+            cv2.polylines(
+                img, [pts[i : j + 1].reshape(-1, 1, 2)], False, rgb, 2, cv2.LINE_AA, _SHIFT
+            )
+    if touchdowns_xy_m is not None:
+        for q in np.asarray(touchdowns_xy_m, dtype=np.float64).reshape(-1, 2):
+            if np.isfinite(q).all():
+                p = _pt(A, float(q[0]), float(q[1]))
+                cv2.drawMarker(
+                    img, (p[0] >> _SHIFT, p[1] >> _SHIFT), TOUCHDOWN_RGB, cv2.MARKER_CROSS, 14, 3
+                )
+    if vehicle_xy_m is not None and all(math.isfinite(v) for v in vehicle_xy_m):
+        u, v = (A @ np.array([vehicle_xy_m[0], vehicle_xy_m[1], 1.0])).tolist()
+        _drone_arrow(img, (u, v), yaw_rad - up)
+    bar_m, bar_px, bar_uv = _scale_bar(img, k)
+    _north_arrow(img, orientation, up)
     return Map2D(
         rgb=img,
         A_px_world=A,
@@ -347,7 +483,7 @@ def render_map2d(
         up_rad=up,
         scale_bar_m=bar_m,
         scale_bar_px=bar_px,
-        scale_bar_uv=(u0, u0 + bar_px - 1, v_bar),
+        scale_bar_uv=bar_uv,
     )
 
 

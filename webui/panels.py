@@ -18,6 +18,7 @@ import viser
 
 from safeland.core.classes import CLASS_NAMES, PALETTE_RGB, colorize
 from safeland.core.decision import Phase
+from webui.map_panel import Map2DPanel
 from webui.snapshot import Snapshot
 
 __all__ = [
@@ -195,6 +196,9 @@ class Panels:
         gui.add_markdown(f"**SafeLand** · {title}")
         if top is not None:  # controls above the live panels, so they do not move as those grow
             top()
+        with gui.add_folder("Map", expand_by_default=True):
+            #: the 2D operator map (an image, not WebGL) and each browser's "3D view" toggle
+            self.map2d = Map2DPanel(server)
         with gui.add_folder("Status", expand_by_default=True):
             self.status = _Html(gui, '<div id="sl-phase" data-phase="">waiting for frames</div>')
         with gui.add_folder("Camera", expand_by_default=True):
@@ -244,6 +248,7 @@ class Panels:
         """Fast panels every snapshot; the camera at `camera_hz`; plots and timings when
         `heavy`. `force_camera`: draw this snapshot's camera now (the last frame of a pause)."""
         self.status.set(status_html(s))
+        self.map2d.draw(s)
         self.events.set(events_html(s))
         self.interventions.set(interventions_html(s))
         total = s.timings_ms.get("total")

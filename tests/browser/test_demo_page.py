@@ -101,7 +101,7 @@ def unlock(page: Any, demo: DemoApp, pin: str = PIN) -> None:
 
 def test_demo_page_draws_and_phase_changes(demo: DemoApp, new_page: Any) -> None:
     page = new_page()
-    open_page(page, demo.station.url)
+    open_page(page, demo.station.url + "?view=3d")  # software WebGL here: 3D is off by default
     first = phase(page)
     seen = {first}
     wait_until(lambda: bool(seen.add(phase(page))) or len(seen) >= 2, 40, "a phase change")
@@ -159,7 +159,7 @@ def test_unlock_abort_recorded(demo: DemoApp, new_page: Any) -> None:
 
 def test_click_map_selects_spot(demo: DemoApp, new_page: Any) -> None:
     page = new_page()
-    open_page(page, demo.station.url)
+    open_page(page, demo.station.url + "?view=3d")  # the pick is a click in the 3D view
     unlock(page, demo)
     button(page, "Pick spot on map").click()
     button(page, "Click the map…").wait_for(timeout=10_000)

@@ -41,7 +41,7 @@ def stamp_seq(page: Any) -> int:
 
 def test_replay_seek_changes_map(replay: ReplayApp, new_page: Any) -> None:
     page = new_page()
-    open_page(page, replay.station.url)
+    open_page(page, replay.station.url + "?view=3d")  # software WebGL here: 3D is off by default
     n = len(replay.session.frames)
     assert n > 10
     page.locator("text=frame 1 /").first.wait_for(timeout=20_000)
