@@ -1,4 +1,4 @@
-"""The landing behaviour tree (docs/method.md §6), in py_trees, with watchdogs and operator commands.
+"""The landing behaviour tree (docs/method.md §6) in py_trees, with watchdogs and operator commands.
 
 One `LandingTree` per pipeline: its own py_trees tree and its own blackboard namespace (no state
 shared between pipelines). It is ticked once per processed frame and on every telemetry update

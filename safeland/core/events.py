@@ -1,4 +1,4 @@
-"""Safety events defined once: intervention kinds, the intrusion rule, the latency (docs/method.md §7).
+"""Safety events defined once: intervention kinds, intrusion rule, latency (docs/method.md §7).
 
 The tree raises the intervention kinds; the page, `safeland process`, `safeland report`, the
 campaign and the Rerun export read them, and score intrusions with `IntrusionTracker`, from here.
@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -283,44 +283,6 @@ class Intrusion:
 
 
 @dataclass(slots=True)
-class _Open:
-    """An intrusion being tracked (frozen into an `Intrusion` when read)."""
-
-    person: int
-    spot_xy_m: tuple[float, float]
-    t_enter_s: float
-    phase: str
-    agl_m: float
-    late: bool
-    covered: bool
-    t_exit_s: float | None = None
-    intervention: str | None = None
-    t_intervention_s: float | None = None
-    t_observed_s: float | None = None
-    frames_in_view: int = 0
-    pre_empted: bool = False
-    compute_s: float = 0.0
-
-    def freeze(self) -> Intrusion:
-        return Intrusion(
-            self.person,
-            self.spot_xy_m,
-            self.t_enter_s,
-            self.phase,
-            self.agl_m,
-            self.late,
-            self.covered,
-            self.t_exit_s,
-            self.intervention,
-            self.t_intervention_s,
-            self.t_observed_s,
-            self.frames_in_view,
-            self.pre_empted,
-            self.compute_s,
-        )
-
-
-@dataclass(slots=True)
 class _Left:
     """A zone an abort left, watched for the people who were closing in."""
 
@@ -348,8 +310,9 @@ class IntrusionTracker:
     def __init__(self, *, r_safe_m: float, interpolate: bool = False) -> None:
         self.r_safe_m = float(r_safe_m)
         self.interpolate = interpolate
-        self._all: list[_Open] = []
-        self._open: dict[int, _Open] = {}
+        #: every intrusion in the order they began; `_open`: person -> index in `_all`
+        self._all: list[Intrusion] = []
+        self._open: dict[int, int] = {}
         self._left: list[_Left] = []
         self._spot: tuple[float, float] | None = None
         self._in_view = np.zeros(0, dtype=bool)
@@ -374,7 +337,7 @@ class IntrusionTracker:
     @property
     def intrusions(self) -> tuple[Intrusion, ...]:
         """Every intrusion so far, in the order they began."""
-        return tuple(it.freeze() for it in self._all)
+        return tuple(self._all)
 
     def inside(
         self, people_xy_m: XY, spot_xy_m: tuple[float, float], margin_m: float = 0.0
@@ -409,7 +372,7 @@ class IntrusionTracker:
                     if prev_spot == spot_xy_m:
                         t_enter = self._entry(i, t_s, xy, spot_xy_m)
                     seen = bool(i < self._in_view.size and self._in_view[i])
-                    it = _Open(
+                    it = Intrusion(
                         person=i,
                         spot_xy_m=spot_xy_m,
                         t_enter_s=t_enter,
@@ -422,15 +385,20 @@ class IntrusionTracker:
                     if not it.late:
                         for t_iv, kind, compute_s in self._recent:
                             if t_iv >= t_enter:  # it came after the entry: the entry was first
-                                it.intervention, it.t_intervention_s = kind, t_iv
-                                it.compute_s, it.covered = compute_s, False
+                                it = replace(
+                                    it,
+                                    intervention=kind,
+                                    t_intervention_s=t_iv,
+                                    compute_s=compute_s,
+                                    covered=False,
+                                )
                                 break
-                    self._open[i] = it
+                    self._open[i] = len(self._all)
                     self._all.append(it)
                 elif not ins and i in self._open:
-                    self._open.pop(i).t_exit_s = t_s
+                    self._change(self._open.pop(i), t_exit_s=t_s)
             for i in [i for i in self._open if i >= inside.size]:  # no longer in the truth list
-                self._open.pop(i).t_exit_s = t_s
+                self._change(self._open.pop(i), t_exit_s=t_s)
         self._prev_t, self._prev_xy = t_s, xy
         self._prev_state = (phase, paused, committed, agl_m)
         self._recent.clear()
@@ -443,11 +411,11 @@ class IntrusionTracker:
         else:
             view = np.asarray(people_in_view, dtype=bool).reshape(-1)
         self._in_view = view
-        for i, it in self._open.items():
+        for i, k in self._open.items():
             if i < view.size and view[i]:
-                it.frames_in_view += 1
-                if it.t_observed_s is None:
-                    it.t_observed_s = t_s
+                it = self._all[k]
+                t_observed_s = t_s if it.t_observed_s is None else it.t_observed_s
+                self._change(k, frames_in_view=it.frames_in_view + 1, t_observed_s=t_observed_s)
 
     def on_intervention(
         self,
@@ -460,16 +428,17 @@ class IntrusionTracker:
     ) -> None:
         """A counted intervention: answers every open intrusion (not late) that has none yet; an
         abort also starts watching the people closing in on the zone it leaves."""
-        for it in self._open.values():
+        for k in self._open.values():
+            it = self._all[k]
             if it.intervention is None and not it.late:
-                it.intervention, it.t_intervention_s, it.compute_s = kind, t_s, compute_s
+                self._change(k, intervention=kind, t_intervention_s=t_s, compute_s=compute_s)
         if self.interpolate:
             self._recent.append((t_s, kind, compute_s))
         if kind == ABORT and spot_xy_m is not None:
             xy = np.asarray(people_xy_m, dtype=np.float64).reshape(-1, 2)
             near = self.inside(xy, spot_xy_m, CLOSING_MARGIN_M)
             closing = set(np.nonzero(near)[0].tolist())
-            already = {it.person for it in self._open.values()}
+            already = set(self._open)  # keyed by person
             if closing - already:
                 self._left.append(_Left(spot_xy_m, kind, t_s, closing - already))
 
@@ -487,9 +456,13 @@ class IntrusionTracker:
         d1 = float(math.hypot(xy[i, 0] - spot[0], xy[i, 1] - spot[1]))
         return entry_time_s(self._prev_t, d0, t_s, d1, self.r_safe_m)
 
+    def _change(self, k: int, **fields: Any) -> None:
+        """Intrusion k with some fields changed (records are frozen: replaced in place)."""
+        self._all[k] = replace(self._all[k], **fields)
+
     def _close_all(self, t_s: float) -> None:
-        for it in self._open.values():
-            it.t_exit_s = t_s
+        for k in self._open.values():
+            self._change(k, t_exit_s=t_s)
         self._open.clear()
 
     def _watch_left(self, t_s: float, xy: XY, agl_m: float) -> None:
@@ -509,7 +482,7 @@ class IntrusionTracker:
                         self._all.append(self._answered_before(i, t_enter, lz))
                         continue
                     self._all.append(
-                        _Open(
+                        Intrusion(
                             person=i,
                             spot_xy_m=lz.spot_xy_m,
                             t_enter_s=t_enter,
@@ -525,11 +498,11 @@ class IntrusionTracker:
                     )
         self._left = keep
 
-    def _answered_before(self, i: int, t_enter: float, lz: _Left) -> _Open:
+    def _answered_before(self, i: int, t_enter: float, lz: _Left) -> Intrusion:
         """An entry found after the abort it preceded (between two samples): answered by it."""
         phase, paused, committed, agl_m = self._prev_state
         seen = bool(i < self._in_view.size and self._in_view[i])
-        return _Open(
+        return Intrusion(
             person=i,
             spot_xy_m=lz.spot_xy_m,
             t_enter_s=t_enter,

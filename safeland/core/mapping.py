@@ -1,7 +1,7 @@
 """The metric ground map: registration, projection of a softmax onto it, Bayesian fusion, decay.
 
-Method (docs/method.md §2-§4). The map is world-aligned, `N x N` cells of `cell_m`, centred under the
-UAV with its origin snapped to whole cells, so registration is an exact whole-cell shift.
+Method (docs/method.md §2-§4). The map is world-aligned, `N x N` cells of `cell_m`, centred under
+the UAV with its origin snapped to whole cells, so registration is an exact whole-cell shift.
 
 Storage, chosen so one frame touches only its footprint:
 

@@ -1,4 +1,4 @@
-"""Landing spots by distance transform, the landing history and the zone checks (docs/method.md §5)."""
+"""Landing spots by distance transform, the landing history, the zone checks (docs/method.md §5)."""
 
 from __future__ import annotations
 

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from safeland.analysis.load import load_flight_streams
 from safeland.cli.main import main
 from tests.conftest import REPO
 
@@ -62,7 +63,7 @@ def test_pause_resume_intrusion_matches_the_recording(
 ) -> None:
     path = _replay("pause_resume.mcap")
     html, m = _report(tmp_path, path, capsys)
-    events, people, states = _read(path)
+    events, people, _ = _read(path)
     pauses = [e for e in events if e["kind"] == "pause" and e.get("source") != "operator"]
     assert len(pauses) == 1
     pause = pauses[0]
@@ -70,8 +71,11 @@ def test_pause_resume_intrusion_matches_the_recording(
     # the truth entry: the person's centre crossing r_safe = 3 m, linear between the two frames
     prev = None
     entry_ns = None
+    who = -1  # the person who entered
     for stamp, xy in people:
-        d = min((math.dist(p, spot) for p in xy), default=math.inf)
+        dists = [math.dist(p, spot) for p in xy]
+        d = min(dists, default=math.inf)
+        who = dists.index(d) if dists else -1
         if d <= 3.0 and stamp <= pause["stamp_ns"]:
             if prev is not None and prev[1] > 3.0:
                 a = (prev[1] - 3.0) / (prev[1] - d)
@@ -82,15 +86,24 @@ def test_pause_resume_intrusion_matches_the_recording(
         prev = (stamp, d)
     assert entry_ns is not None
     t_start = min(s for s, _ in people)
-    compute_s = states[pause["stamp_ns"]]["timings_ms"]["total"] / 1e3
+    # the clock starts at the later of the entry and the first frame with the person in view
+    # (docs/method.md §7); a simulated flight adds no compute time (sim time stands still)
+    streams = load_flight_streams(path)
+    seen_ns = [
+        f.stamp_ns
+        for f in streams.frames
+        if f.people_in_view is not None and bool(f.people_in_view[who]) and f.stamp_ns >= entry_ns
+    ]
+    assert seen_ns, "the person is never in view during the intrusion"
+    start_ns = max(entry_ns, seen_ns[0])
+    want_latency_s = max(0.0, (pause["stamp_ns"] - start_ns) / 1e9)
     assert m["outcome"] == "landed"
     assert len(m["intrusions"]) == 1 and m["false_negatives"] == [] and m["false_positives"] == []
     it = m["intrusions"][0]
     assert it["response"] == "pause"
     assert it["t_s"] == pytest.approx((entry_ns - t_start) / 1e9, abs=2e-3)
-    assert it["latency_s"] == pytest.approx(
-        (pause["stamp_ns"] - entry_ns) / 1e9 + compute_s, abs=2e-3
-    )
+    assert it["latency_s"] == pytest.approx(want_latency_s, abs=2e-3)
+    assert it["pre_empted"] is False
     assert it["detection_delay_s"] + it["processing_delay_s"] == pytest.approx(
         it["latency_s"], abs=2e-3
     )
