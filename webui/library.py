@@ -41,6 +41,7 @@ from webui.library_views import (
     ALIGN_CHOICES,
     COLORS,
     SORT_KEYS,
+    aligned_xyz,
     compare_html,
     iframe,
     library_table_html,
@@ -504,7 +505,7 @@ class LibraryApp:
             self._flight_status(v, "; ".join(problems) or "nothing to compare", "refused")
             return
         align = str(v.handles["align"].value)
-        self._draw_tracks(v, tracks)
+        self._draw_tracks(v, tracks, align)
         doc = compare_html(tracks, align=align)
         self._show(
             v,
@@ -515,13 +516,14 @@ class LibraryApp:
         self._flight_status(v, f"{len(tracks)} flights compared, aligned on {align}"
                             + (f"; {'; '.join(problems)}" if problems else ""), "ok")  # fmt: skip
 
-    def _draw_tracks(self, v: _ClientView, tracks: Sequence[FlightTrack]) -> None:
+    def _draw_tracks(self, v: _ClientView, tracks: Sequence[FlightTrack], align: str) -> None:
+        """The tracks overlaid in this browser's 3D view, each moved so that the alignment
+        points coincide at the origin (flights from other homes overlay where they matter)."""
         scene = v.client.scene
         with contextlib.suppress(Exception):
             scene.remove_by_name("/compare")
         for i, t in enumerate(tracks):
-            xyz = np.asarray(t.xyz_m, dtype=np.float32)
-            xyz = xyz[np.all(np.isfinite(xyz), axis=1)]
+            xyz = aligned_xyz(t, align).astype(np.float32)
             if len(xyz) < 2:
                 continue
             step = max(1, len(xyz) // 4000)

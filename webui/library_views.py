@@ -16,6 +16,7 @@ __all__ = [
     "ALIGN_CHOICES",
     "COLORS",
     "SORT_KEYS",
+    "aligned_xyz",
     "cell",
     "compare_html",
     "iframe",
@@ -123,9 +124,54 @@ def _align_t(t: FlightTrack, align: str) -> float | None:
     return t.first_intervention_t_s if align == "first intervention" else t.touchdown_t_s
 
 
+def aligned_xyz(t: FlightTrack, align: str) -> np.ndarray:
+    """The track moved so that the vehicle's ground position at the alignment point (touchdown
+    or first intervention; its first fix without one) is the origin: flights flown from other
+    homes overlay where they matter. Heights are kept. Rows without a fix are dropped."""
+    xyz = np.asarray(t.xyz_m, dtype=np.float64).reshape(-1, 3)
+    ts = np.asarray(t.t_s, dtype=np.float64).reshape(-1)
+    n = min(len(xyz), len(ts))
+    xyz, ts = xyz[:n], ts[:n]
+    ok = np.all(np.isfinite(xyz), axis=1)
+    xyz, ts = xyz[ok], ts[ok]
+    if len(xyz) == 0:
+        return xyz
+    t0 = _align_t(t, align)
+    i = 0 if t0 is None else int(np.argmin(np.abs(ts - t0)))
+    return xyz - np.array([xyz[i, 0], xyz[i, 1], 0.0])
+
+
+def _plan_view(tracks: Sequence[FlightTrack], align: str) -> str:
+    """The tracks from above, east against north on one scale, the alignment point at 0, 0."""
+    series = []
+    span = 10.0
+    for i, t in enumerate(tracks):
+        xyz = aligned_xyz(t, align)
+        if len(xyz) < 2:
+            continue
+        step = max(1, len(xyz) // 1500)
+        xs, ys = xyz[::step, 0].tolist(), xyz[::step, 1].tolist()
+        span = max(span, float(np.abs(xyz[:, :2]).max()) * 1.05)
+        series.append(svg.Series(xs, ys, color=COLORS[i % len(COLORS)], label=t.name))
+    if not series:
+        return "<p class='note'>no positions to draw from above</p>"
+    return svg.line_plot(
+        series,
+        legend=[(s.color, s.label) for s in series],
+        x_range=(-span, span),
+        y_range=(-span, span),
+        width=560,
+        height=570,  # a square plot box: one metre is as long east as north
+        title=f"Tracks from above, {align} at 0, 0",
+        x_label="east m",
+        y_label="north m",
+    )
+
+
 def compare_html(tracks: Sequence[FlightTrack], *, align: str) -> str:
-    """Descent profiles (height against time from the alignment point) and the latency tables
-    side by side, as one offline page."""
+    """Descent profiles (height against time from the alignment point), the tracks from above
+    (moved so the alignment points coincide) and the latency tables side by side, as one
+    offline page."""
     from safeland.analysis.html import page
 
     series, notes = [], []
@@ -169,7 +215,9 @@ def compare_html(tracks: Sequence[FlightTrack], *, align: str) -> str:
         "<h1>Compare flights</h1>"
         + "".join(f"<p class='note'>{escape(n)}</p>" for n in notes)
         + plot
-        + "<h2>Response latencies</h2><div id='sl-compare-latency' "
+        + "<div id='sl-compare-plan'>"
+        + _plan_view(tracks, align)
+        + "</div><h2>Response latencies</h2><div id='sl-compare-latency' "
         "style='display:flex;gap:12px;flex-wrap:wrap'>" + "".join(cols) + "</div>"
     )
     return page("SafeLand: compare flights", body)

@@ -14,7 +14,9 @@ from pathlib import Path
 from typing import Any
 
 import msgspec
+import numpy as np
 import pytest
+import zstandard
 
 from tests.conftest import REPO
 from tests.integration.security.viser_client import PageClient
@@ -35,16 +37,60 @@ def _wait(cond: Callable[[], bool], timeout_s: float, what: str) -> None:
     pytest.fail(f"timed out after {timeout_s:.0f} s waiting for {what}")
 
 
+def _decode(raw: bytes) -> list[dict[str, Any]]:
+    """One server frame's messages with their numpy buffers in place (`viser.infra._infra`'s
+    layout: sizes, zstd msgpack, then the raw buffers, each 8-byte aligned)."""
+    n_raw, n_z = int.from_bytes(raw[0:8], "little"), int.from_bytes(raw[8:16], "little")
+    inner = zstandard.ZstdDecompressor().decompress(raw[16 : 16 + n_z], max_output_size=n_raw)
+    doc = msgspec.msgpack.decode(inner)
+    bufs, off = [], 16 + n_z
+    for n in doc.get("binaryBufferLengths", ()):
+        off += (8 - off % 8) % 8
+        bufs.append(raw[off : off + n])
+        off += n
+
+    def fill(v: Any) -> Any:
+        if isinstance(v, dict) and "__binary_index" in v and "dtype" in v:
+            return np.frombuffer(bufs[v["__binary_index"]], dtype=np.dtype(v["dtype"]))
+        if isinstance(v, dict):
+            return {k: fill(x) for k, x in v.items()}
+        if isinstance(v, list):
+            return [fill(x) for x in v]
+        return v
+
+    return [fill(m) for m in doc.get("messages", ())]
+
+
 class Page:
     """A scripted browser on the library page: its elements and the latest content of each."""
 
     def __init__(self, app: LibraryApp) -> None:
         self.c = PageClient(app.port)
         self.c.find("Upload a flight")
+        self.scene: dict[str, dict[str, Any]] = {}  # node name -> its latest message
+
+    def pump(self, seconds: float = 0.05) -> None:
+        """Read what the server sends, keeping scene messages too (PageClient keeps GUI ones)."""
+        end = time.monotonic() + seconds
+        while (left := end - time.monotonic()) > 0:
+            try:
+                raw = self.c.ws.recv(timeout=left)
+            except TimeoutError:
+                return
+            if not isinstance(raw, bytes):
+                continue
+            for m in _decode(raw):
+                t = str(m.get("type", ""))
+                if t.startswith("Gui") and t.endswith("Message") and "props" in m and "uuid" in m:
+                    self.c.elements[str(m["uuid"])] = m
+                elif t == "GuiUpdateMessage":
+                    self.c.updates.append(m)
+                elif t == "LineSegmentsMessage":
+                    self.scene[str(m["name"])] = m
 
     def html(self, marker: str) -> str:
         """The latest content of the HTML element whose first content held `marker`."""
-        self.c.pump(0.05)
+        self.pump()
         for uid, m in self.c.elements.items():
             first = str(m.get("props", {}).get("content", ""))
             if marker in first:
@@ -97,7 +143,7 @@ class Page:
         self.c.send_update(uid, {"value": value})
 
     def _options(self, uid: str) -> list[str]:
-        self.c.pump(0.05)
+        self.pump()
         opts = list(self.c.elements[uid]["props"].get("options", ()))
         for u in self.c.updates:
             if u.get("uuid") == uid and "options" in u.get("updates", {}):
@@ -249,4 +295,36 @@ def test_open_a_campaign_a_recording_and_the_fleet_report(
     p.click("Fleet report")
     view = p.wait_html("sl-view", "data-kind='fleet'")
     assert "clean_landing.mcap" in view and "truth_excerpt_results.json" in view
+    p.c.close()
+
+
+def test_compare_overlays_the_tracks_at_the_alignment_point(
+    lib: Callable[..., LibraryApp], shared_dir: Path
+) -> None:
+    app = lib(files=[REPO / "replays/clean_landing.mcap", REPO / "replays/pause_resume.mcap",
+                     shared_dir / "data/logs/ardupilot_vtol.tlog"])  # fmt: skip
+    p = Page(app)
+    p.wait_html("sl-library", "data-total='3'")
+    p.choose("Flight", "clean_landing.mcap")
+    p.click("Compare")  # one flight is not a comparison
+    assert "choose two or more" in p.wait_html("sl-flight-status", "data-state='refused'")
+    for name in ("clean_landing.mcap", "pause_resume.mcap", "ardupilot_vtol.tlog"):
+        p.choose("Flight", name)
+        p.click("Add to compare")
+    p.choose("Align on", "touchdown")
+    p.click("Compare")
+    view = p.wait_html("sl-view", "data-kind='compare'", 120)
+    assert "data-n='3'" in view and "Tracks from above, touchdown at 0, 0" in view
+    assert "Descent profiles, aligned on touchdown" in view
+    _wait(lambda: {"/compare/0", "/compare/1", "/compare/2"} <= set(p.scene), 30, "the tracks")
+    for i in range(3):
+        seg = np.asarray(p.scene[f"/compare/{i}"]["props"]["points"]).reshape(-1, 2, 3)
+        assert len(seg) > 10
+        # each flight's touchdown is at the origin: the recordings end there (unaligned: 8.5 m
+        # from their start), the tlog passes through it (unaligned: never within 23 m of home)
+        end = seg[-1, 1, :2] if i < 2 else seg[np.hypot(seg[:, 1, 0], seg[:, 1, 1]).argmin(), 1, :2]
+        assert float(np.hypot(*end)) < 1.0, (i, end)
+    assert "3 flights compared, aligned on touchdown" in p.html("sl-flight-status")
+    p.click("Clear compare")
+    _wait(lambda: "data-kind" not in p.html("sl-view"), 10, "back to the library")
     p.c.close()

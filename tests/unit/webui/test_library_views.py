@@ -6,10 +6,11 @@ from __future__ import annotations
 import re
 
 import numpy as np
+import pytest
 
 from safeland.analysis.library import FlightSummary, FlightTrack
 from webui.library_store import safe_display_name
-from webui.library_views import compare_html, library_table_html, sort_flights
+from webui.library_views import aligned_xyz, compare_html, library_table_html, sort_flights
 
 
 def _flights() -> list[FlightSummary]:
@@ -88,3 +89,24 @@ def test_display_name_never_carries_a_path() -> None:
     odd = safe_display_name("flug\u00e4<>|*?\x00name;rm -rf.tlog")
     assert re.fullmatch(r"[A-Za-z0-9._ -]+", odd) and odd.endswith(".tlog")
     assert len(safe_display_name("x" * 500)) == 80
+
+
+def test_tracks_overlay_at_the_alignment_point() -> None:
+    a = _track("a.mcap", touchdown=20.0, first=5.0, lat=0.25)  # flies east 1 m/s, x = t
+    far = FlightTrack(a.name, a.t_s, a.xyz_m + np.array([500.0, -300.0, 0.0]), a.height_m, "AGL",
+                      20.0, 5.0, a.latencies)  # fmt: skip
+    for t in (a, far):
+        on_td = aligned_xyz(t, "touchdown")
+        assert on_td[-1, :2] == pytest.approx([0.0, 0.0]) and on_td[0, 0] == pytest.approx(-20.0)
+        on_first = aligned_xyz(t, "first intervention")
+        assert on_first[50, :2] == pytest.approx([0.0, 0.0])
+        assert on_first[:, 2] == pytest.approx(t.height_m)  # heights kept
+    none = FlightTrack("n", a.t_s, a.xyz_m + 7.0, a.height_m, "AGL", None, None, ())
+    assert aligned_xyz(none, "touchdown")[0, :2] == pytest.approx([0.0, 0.0])  # its first fix
+    holes = a.xyz_m.copy()
+    holes[:10] = np.nan
+    gappy = FlightTrack("g", a.t_s, holes, a.height_m, "AGL", 20.0, None, ())
+    assert len(aligned_xyz(gappy, "touchdown")) == 191
+    page = compare_html([a, far], align="touchdown")
+    plan = page.split("<div id='sl-compare-plan'>")[1].split("</div>")[0]
+    assert "Tracks from above, touchdown at 0, 0" in plan and plan.count("<polyline") >= 2
