@@ -21,6 +21,7 @@ from webui.gate import OperatorGate, check_pin_strength
 from webui.network import NetworkPolicy, default_policy, serving
 from webui.operator_cmds import Abort, ClearOverride, Pause, Resume, SelectSpot
 from webui.panels import Panels
+from webui.public_view import PublicView
 from webui.scene import SceneLayers
 from webui.session import DemoSettings, NewLanding, OperatorRequest, SnapshotSource, UnlockEvent
 from webui.snapshot import Snapshot
@@ -326,7 +327,12 @@ class GroundStation:
             gate.check_remote_strength()
         check_port_free(host, port)
         guard.install()
-        with serving(self.policy, host) as keeper:
+        #: reachable from a network (a non-loopback bind, or behind a proxy): viewers without
+        #: the PIN get `policy.public_view` (webui.public_view); on loopback everyone gets all
+        self.exposed = not is_loopback(host) or self.behind_proxy
+        self.public_view = self.policy.public_view
+        view = PublicView(self.view_level) if self.exposed and source.mode != "replay" else None
+        with serving(self.policy, host, view) as keeper:
             self.server = viser.ViserServer(host=host, port=port, label="SafeLand", verbose=False)
         #: the network checks of this server (refusals, stalled clients dropped)
         self.gatekeeper = keeper
@@ -380,6 +386,18 @@ class GroundStation:
         self.server.initial_camera.position = (-25.0, -35.0, 45.0)
         self.server.initial_camera.look_at = (0.0, 5.0, 0.0)
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
+        if view is not None:  # the operator folder (PIN box) and the phase panel
+            folder: Any = self.operator_folder  # set by top() above (not a replay)
+            pin_box = {folder._impl.uuid}
+            phase = self.panels.status.handle._impl
+            view.publish(status={phase.uuid, phase.parent_container_id}, none=pin_box)
+
+    def view_level(self, client_id: int) -> str:
+        """What this client is sent of the shared elements: everything once it has unlocked
+        (or on loopback), else the public view."""
+        if not self.exposed or self.gate.is_unlocked(client_id):
+            return "full"
+        return self.public_view
 
     # -- controls -----------------------------------------------------------------------------
     def set_show_people(self, show: bool) -> None:

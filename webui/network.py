@@ -10,7 +10,8 @@ thread before the constructor returns) and adds, for that server only:
   (a non-browser client) is allowed: the PIN gate still stands;
 - at most `max_clients` websockets at once (503 beyond);
 - a watchdog per connection that drops a client whose send buffer stays above the high-water
-  mark for `stall_s` (a connected browser that never reads), with one log line.
+  mark for `stall_s` (a connected browser that never reads), with one log line;
+- optionally a `PublicView` for each connection: what a viewer without the PIN is sent.
 
 `NetworkPolicy` is set once at the edge (`set_default_policy`, from the CLI), like the config.
 """
@@ -28,6 +29,8 @@ from typing import Any
 from urllib.parse import urlsplit
 
 from safeland.core.errors import ConfigError
+from webui.public_view import PublicView, check_public_view, register_connection
+from webui.public_view import install as install_public_view
 
 __all__ = ["NetworkPolicy", "default_policy", "serving", "set_default_policy"]
 
@@ -45,6 +48,9 @@ class NetworkPolicy:
             non-loopback bind is allowed and the proxy's X-Real-IP names each client.
         stall_s: a client whose send buffer stays full this long is dropped.
         write_limit_bytes: the send buffer's high-water mark per client.
+        public_view: what a viewer without the PIN is sent when the page can be reached from
+            a network (a non-loopback bind or behind a proxy): "full", "status" (the phase,
+            no camera, no positions, no map) or "none" (the PIN box); `webui.public_view`.
     """
 
     max_clients: int = 16
@@ -52,9 +58,11 @@ class NetworkPolicy:
     behind_proxy: bool = False
     stall_s: float = 5.0
     write_limit_bytes: int = 256 * 1024
+    public_view: str = "status"
     log: Callable[[str], None] | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
+        check_public_view(self.public_view)
         if not 1 <= self.max_clients <= 10_000:
             raise ConfigError(f"--max-clients: must be in 1..10000, got {self.max_clients}")
         if not self.stall_s > 0:
@@ -96,8 +104,11 @@ def _hostname(value: str) -> str:
 class _Gatekeeper:
     """The checks for one server (see the module doc)."""
 
-    def __init__(self, policy: NetworkPolicy, bind_host: str) -> None:
+    def __init__(
+        self, policy: NetworkPolicy, bind_host: str, view: PublicView | None = None
+    ) -> None:
         self.policy = policy
+        self.view = view
         self.hosts = policy.hosts_for(bind_host)
         self.open = 0
         self.dropped_stalled = 0
@@ -144,6 +155,8 @@ class _Gatekeeper:
     def wrap_handler(self, handler: Any) -> Any:
         async def guarded(connection: Any) -> None:
             self.open += 1
+            if self.view is not None:
+                register_connection(connection, self.view)
             watchdog = asyncio.ensure_future(self._watch(connection))
             try:
                 await handler(connection)
@@ -180,11 +193,16 @@ class _Gatekeeper:
 
 
 @contextlib.contextmanager
-def serving(policy: NetworkPolicy, bind_host: str) -> Iterator[_Gatekeeper]:
-    """Apply `policy` to the viser server started inside this block (one at a time)."""
+def serving(
+    policy: NetworkPolicy, bind_host: str, view: PublicView | None = None
+) -> Iterator[_Gatekeeper]:
+    """Apply `policy` to the viser server started inside this block (one at a time); `view`
+    (when given) decides what each of its clients is sent (`webui.public_view`)."""
     import websockets.asyncio.server as ws_server
 
-    keeper = _Gatekeeper(policy, bind_host)
+    if view is not None:
+        install_public_view()
+    keeper = _Gatekeeper(policy, bind_host, view)
     with _serve_lock:
         original = ws_server.serve
 

@@ -61,6 +61,14 @@ def _serve_args(p: argparse.ArgumentParser) -> None:
         help="the page sits behind a TLS reverse proxy (deploy/nginx.conf): allow a "
         "non-loopback --host and name clients by the proxy's X-Real-IP",
     )
+    p.add_argument(
+        "--public-view",
+        choices=("full", "status", "none"),
+        default="status",
+        help="what a viewer without the operator PIN is sent when the page is reachable from a "
+        "network (non-loopback --host or --behind-proxy): full, status (the phase; no camera, "
+        "no positions, no map; the default) or none (the PIN box only)",
+    )
 
 
 def _check_port(host: str, port: int) -> None:
@@ -81,6 +89,7 @@ def _network(args: argparse.Namespace) -> None:
             max_clients=args.max_clients,
             allowed_hosts=tuple(args.allow_host),
             behind_proxy=args.behind_proxy,
+            public_view=args.public_view,
         )
     )
 

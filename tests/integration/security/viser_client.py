@@ -52,6 +52,9 @@ class PageClient:
         )
         self.elements: dict[str, dict[str, Any]] = {}  # uuid -> creation message
         self.updates: list[dict[str, Any]] = []
+        #: every message received (type and fields; binary buffers as placeholders)
+        self.messages: list[dict[str, Any]] = []
+        self.bytes_received = 0
         self.ws.send(
             msgspec.msgpack.encode(
                 {
@@ -82,7 +85,9 @@ class PageClient:
                 return
             if not isinstance(raw, bytes):
                 continue
+            self.bytes_received += len(raw)
             for m in decode_frame(raw):
+                self.messages.append(m)
                 t = str(m.get("type", ""))
                 if t.startswith("Gui") and t.endswith("Message") and "props" in m and "uuid" in m:
                     self.elements[str(m["uuid"])] = m
