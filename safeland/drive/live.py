@@ -1,11 +1,23 @@
 """The live loop: MAVLink telemetry + a camera -> the pipeline -> guarded commands to the vehicle.
 
 `LiveLoop` follows the web UI's `Loop` protocol (`step()`, `submit(cmd)`, `done`), so the page can
-drive it; `run_headless` drives it without a page. Two threads touch the pipeline, one at a time:
+drive it; `run_headless` drives it without a page. Three threads:
 
-- `step()` (the caller's thread): waits for the next camera frame and runs `LandingPipeline.step`;
+- the segmentation worker: takes the newest camera frame (older ones are dropped, never queued),
+  pairs it with the telemetry of the frame's arrival (the newest pose received at or before it,
+  from a short pose history kept by the link's reader thread; none within the pose timeout: the
+  frame carries no pose and is not mapped) and runs the segmenter; it touches no pipeline state
+  (segmentation is stateless), so it runs while the map, the tree and the recorder work on the
+  frame before;
+- `step()` (the caller's thread): waits for the freshest segmented frame and runs
+  `LandingPipeline.step` on it (map, spots, tree, command), then records it;
 - the telemetry thread: ticks the tree on every new pose (`LandingPipeline.tick`), and at 10 Hz
   when telemetry is silent, so a lost link reaches the tree at once.
+
+The last two touch the pipeline one at a time (a lock held only for the map/tree work, never for
+segmentation or recording). Perception that falls behind is never flown on blind: the tree's own
+watchdog holds once the newest mapped frame is over 1 s older than the telemetry, and the camera
+guard below holds when no frame arrives; a failed segmenter ends the loop (`step()` raises).
 
 Between the tree and the link sits the edge guard (safety beyond the tree): while the link is
 lost, the camera is stalled (> 1 s without a frame), the AGL is missing, or the link came back but
@@ -31,6 +43,8 @@ import numpy.typing as npt
 
 from safeland.camera.source import CameraFrame, CameraSource
 from safeland.core.decision import Command, CommandKind, Decision, Event, Phase
+from safeland.core.errors import InvalidInputError
+from safeland.core.geometry import validate_pose
 from safeland.core.pipeline import Frame, LandingPipeline
 from safeland.mavlink.link import LinkEvent, LinkState, MavlinkLink
 from safeland.mavlink.telemetry import Telemetry
@@ -57,13 +71,21 @@ class LiveStats:
 
     Attributes:
         frames: camera frames processed; frame_hz: their rate over the run;
-            frames_dropped: frames the camera delivered that the loop skipped (it fell behind).
+            frames_dropped: frames the camera delivered that were never mapped (segmentation or
+            mapping fell behind; only the newest frame is ever kept).
         telemetry_ticks: tree ticks on telemetry.
         latency_ms_p50 / p95 / max: telemetry receipt (reader thread) -> command handed to the
             link, for ticks on fresh telemetry.
-        step_ms_p95: camera frame processing time (pipeline.step), 95th percentile.
+        step_ms_p95: camera frame processing time (segmentation + pipeline.step), 95th
+            percentile.
         link_losses: link losses seen; camera_stalls: stalls over 1 s.
         landed: touchdown seen.
+        segment_ms_p50 / p95: the segmenter's time per frame (the worker thread).
+        segment_cpu_ms_p50: the worker thread's CPU time per segmentation (all of the model's
+            CPU with `segmentation.threads = 1`; far under segment_ms_p50: the CPU was not there).
+        cpu_cores: the process's CPU time over the run / its wall time (what the machine gave it).
+        frame_age_ms_p50 / p95: camera frame received -> its decision handed to the link (how old
+            the perception behind a decision is).
     """
 
     frames: int
@@ -78,6 +100,12 @@ class LiveStats:
     camera_stalls: int
     landed: bool
     duration_s: float
+    segment_ms_p50: float = math.nan
+    segment_ms_p95: float = math.nan
+    segment_cpu_ms_p50: float = math.nan
+    cpu_cores: float = math.nan
+    frame_age_ms_p50: float = math.nan
+    frame_age_ms_p95: float = math.nan
 
     def to_json(self) -> dict[str, Any]:
         """Plain dict."""
@@ -102,6 +130,101 @@ class _Guard:
     good_frames: int = 0
     stalled: bool = False
     _events: list[tuple[str, str]] = field(default_factory=list)
+
+
+@dataclass(frozen=True, slots=True)
+class _Segmented:
+    """A camera frame with the telemetry of its arrival and its segmentation (worker output)."""
+
+    cf: CameraFrame
+    tel: Telemetry
+    frame: Frame
+    segment_ms: float
+
+
+def _mappable(frame: Frame) -> bool:
+    """The pipeline will map this frame (valid pose and AGL): only then is it worth segmenting."""
+    try:
+        validate_pose(frame.T_world_body, frame.agl_m)
+    except InvalidInputError:
+        return False
+    return True
+
+
+class _SegmentationWorker:
+    """Segments the newest camera frame in its own thread; `latest(timeout)` hands the
+    freshest result to the loop. A result the loop has not taken when a newer one is ready is
+    dropped (counted), so the loop never works through a backlog."""
+
+    def __init__(self, loop: LiveLoop) -> None:
+        self._loop = loop
+        self._closed = False
+        self._cond = threading.Condition()
+        self._result: _Segmented | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.dropped = 0
+        self.segment_ms: deque[float] = deque(maxlen=100_000)
+        self.segment_cpu_ms: deque[float] = deque(maxlen=100_000)
+        self.error: BaseException | None = None
+
+    def start(self) -> None:
+        if self._thread is None and not self._closed:
+            self._thread = threading.Thread(target=self._run, name="live-segment", daemon=True)
+            self._thread.start()
+
+    def stop(self) -> None:
+        """Stop for good (a stopped loop never segments again); waits for a segmentation in
+        flight up to 3 s."""
+        self._closed = True
+        self._stop.set()
+        with self._cond:
+            self._cond.notify_all()
+        if self._thread is not None:
+            self._thread.join(timeout=3.0)
+            self._thread = None
+
+    def _run(self) -> None:
+        loop = self._loop
+        last_seq = 0
+        try:
+            while not self._stop.is_set():
+                cf = loop.camera.wait_frame(last_seq, 0.25)
+                if cf is None:
+                    continue
+                if last_seq:
+                    self.dropped += max(0, cf.seq - last_seq - 1)  # never segmented
+                last_seq = cf.seq
+                loop._last_frame_rx_s = cf.rx_s
+                tel = loop._telemetry_at(cf.rx_s)
+                frame = loop._frame(cf, tel)
+                seg_ms = 0.0
+                if frame.softmax is None and _mappable(frame):
+                    t0, c0 = time.perf_counter(), time.thread_time()
+                    seg = loop.pipeline.segment(frame)
+                    seg_ms = (time.perf_counter() - t0) * 1e3
+                    self.segment_ms.append(seg_ms)
+                    self.segment_cpu_ms.append((time.thread_time() - c0) * 1e3)
+                    frame = dataclasses.replace(frame, softmax=seg.probs, softmax_camera=seg.camera)
+                with self._cond:
+                    if self._result is not None:
+                        self.dropped += 1  # segmented, but a newer one is here first
+                    self._result = _Segmented(cf, tel, frame, seg_ms)
+                    self._cond.notify_all()
+        except BaseException as err:  # handed to the loop thread, which raises it
+            with self._cond:
+                self.error = err
+                self._cond.notify_all()
+
+    def latest(self, timeout_s: float) -> _Segmented | None:
+        """The newest result not taken yet (waiting up to `timeout_s`), or None."""
+        with self._cond:
+            if self._result is None and self.error is None:
+                self._cond.wait(timeout_s)
+            if self.error is not None:
+                raise self.error
+            r, self._result = self._result, None
+            return r
 
 
 class LiveLoop:
@@ -142,16 +265,21 @@ class LiveLoop:
         self._lock = threading.Lock()
         self._guard = _Guard(camera_stall_s=camera_stall_s, revalidate_frames=revalidate_frames)
         self._ops: queue.Queue[Any] = queue.Queue()
-        self._last_seq = 0
         self._last_frame_rx_s = time.monotonic()
         self._t0 = time.monotonic()
+        self._cpu0 = time.process_time()
         self._stop = threading.Event()
         self._wake = threading.Event()
         self._thread: threading.Thread | None = None
         self._latencies_ms: deque[float] = deque(maxlen=100_000)
         self._step_ms: deque[float] = deque(maxlen=100_000)
+        self._age_ms: deque[float] = deque(maxlen=100_000)
+        self._worker = _SegmentationWorker(self)
+        #: recent valid poses (the reader thread appends on each new pose), newest last
+        self._poses: deque[Telemetry] = deque(maxlen=256)
+        self._poses_lock = threading.Lock()
+        self._pose_timeout_s = float(link.limits.telemetry_timeout_s)
         self._frames = 0
-        self._dropped = 0
         self._tel_ticks = 0
         self._stalls = 0
         self._last_tel_rx = 0.0
@@ -161,24 +289,28 @@ class LiveLoop:
         self.latest_decision: Decision | None = None
         #: everything logged (link, guard, commands, tree events), newest last
         self.events: deque[dict[str, Any]] = deque(maxlen=20_000)
+        link.add_listener(self._remember_pose)
         link.add_listener(self._wake.set)
 
     # ----------------------------------------------------------------- lifecycle
 
     def start(self) -> None:
-        """Start the telemetry thread."""
+        """Start the telemetry thread and the segmentation worker."""
         if self._thread is None:
             self._t0 = time.monotonic()
+            self._cpu0 = time.process_time()
             self._last_frame_rx_s = self._t0
             self._thread = threading.Thread(
                 target=self._telemetry_loop, name="live-telemetry", daemon=True
             )
             self._thread.start()
+        self._worker.start()
 
     def stop(self) -> None:
-        """Stop the telemetry thread (the caller closes link, camera and recorder)."""
+        """Stop the threads (the caller closes link, camera and recorder)."""
         self._stop.set()
         self._wake.set()
+        self._worker.stop()
         if self._thread is not None:
             self._thread.join(timeout=3.0)
             self._thread = None
@@ -191,10 +323,12 @@ class LiveLoop:
         """Figures so far."""
         lat = list(self._latencies_ms)
         dur = time.monotonic() - self._t0
+        seg = list(self._worker.segment_ms)
+        age = list(self._age_ms)
         return LiveStats(
             frames=self._frames,
             frame_hz=self._frames / dur if dur > 0 else 0.0,
-            frames_dropped=self._dropped,
+            frames_dropped=self._worker.dropped,
             telemetry_ticks=self._tel_ticks,
             latency_ms_p50=_pct(lat, 50),
             latency_ms_p95=_pct(lat, 95),
@@ -204,37 +338,43 @@ class LiveLoop:
             camera_stalls=self._stalls,
             landed=self.landed,
             duration_s=dur,
+            segment_ms_p50=_pct(seg, 50),
+            segment_ms_p95=_pct(seg, 95),
+            segment_cpu_ms_p50=_pct(list(self._worker.segment_cpu_ms), 50),
+            cpu_cores=(time.process_time() - self._cpu0) / dur if dur > 0 else math.nan,
+            frame_age_ms_p50=_pct(age, 50),
+            frame_age_ms_p95=_pct(age, 95),
         )
 
     # ----------------------------------------------------------------- the camera step
 
     def step(self, timeout_s: float = 0.25) -> LiveTick | None:
-        """Wait for the next camera frame (up to `timeout_s`) and process it; None on a stall."""
-        cf = self.camera.wait_frame(self._last_seq, timeout_s)
-        if cf is None:
+        """Wait for the freshest segmented frame (up to `timeout_s`) and process it; None on a
+        stall. Segmentation runs in the worker (started by `start()`, or here on first use; never
+        again after `stop()`).
+
+        Raises:
+            Exception: whatever the segmenter raised in the worker.
+        """
+        self._worker.start()
+        got = self._worker.latest(timeout_s)
+        if got is None:
             return None
-        if self._last_seq:
-            self._dropped += max(0, cf.seq - self._last_seq - 1)  # frames the loop never saw
-        self._last_seq = cf.seq
-        self._last_frame_rx_s = cf.rx_s
-        tel = self.link.telemetry()
-        frame = self._frame(cf, tel)
+        cf, frame, seg_ms = got.cf, got.frame, got.segment_ms
         t0 = time.perf_counter()
-        # segmentation is stateless: run it outside the lock so telemetry ticks do not wait on it
-        seg_ms = 0.0
-        if frame.softmax is None and np.all(np.isfinite(frame.T_world_body)):
-            seg = self.pipeline.segment(frame)
-            seg_ms = (time.perf_counter() - t0) * 1e3
-            frame = dataclasses.replace(frame, softmax=seg.probs, softmax_camera=seg.camera)
         with self._lock:
             self._deliver_ops()
             decision = self.pipeline.step(frame)
             decision.timings_ms["segment"] = seg_ms
-            self._step_ms.append((time.perf_counter() - t0) * 1e3)
+            self._step_ms.append((time.perf_counter() - t0) * 1e3 + seg_ms)
             self._frames += 1
+            # the frame was mapped with the pose of its arrival; the guard and the command go by
+            # where the vehicle is now (a carrot from an old pose would lead it by that much)
+            tel = self.link.telemetry()
             link_state = self.link.state()
             self._update_guard(decision, tel, link_state, perceived=decision.perceived)
             self._act(decision, tel, link_state)
+            self._age_ms.append((time.monotonic() - cf.rx_s) * 1e3)
         self._record_frame(frame, decision, cf)  # JPEG encoding outside the lock
         return LiveTick(
             frame,
@@ -245,6 +385,30 @@ class LiveLoop:
             self._guard.reasons,
             cf.people_xy_m,
         )
+
+    def _remember_pose(self) -> None:
+        """Reader thread, on each new valid pose: keep the snapshot for `_telemetry_at`."""
+        tel = self.link.telemetry()
+        if tel.T_world_body is not None:
+            with self._poses_lock:
+                if not self._poses or tel.pose_rx_s > self._poses[-1].pose_rx_s:
+                    self._poses.append(tel)
+
+    def _telemetry_at(self, rx_s: float) -> Telemetry:
+        """The telemetry when a frame arrived (monotonic `rx_s`): the newest pose received at or
+        before it. A pose received after the frame is where the vehicle went next, not where the
+        camera was; no pose within the pose timeout before the frame: no pose (not mapped)."""
+        now = self.link.telemetry()
+        if now.T_world_body is None or now.pose_rx_s <= rx_s:
+            return now
+        with self._poses_lock:
+            poses = list(self._poses)
+        for tel in reversed(poses):
+            if tel.pose_rx_s <= rx_s:
+                if rx_s - tel.pose_rx_s <= self._pose_timeout_s:
+                    return tel
+                break
+        return Telemetry(landed_state=now.landed_state)
 
     def _frame(self, cf: CameraFrame, tel: Telemetry) -> Frame:
         T = cf.T_world_body if cf.T_world_body is not None else tel.T_world_body

@@ -61,19 +61,6 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.set_defaults(func=run)
 
 
-def _segmenter(cfg: Any, has_truth: bool, log: Any) -> Any:
-    from safeland.core.config import SegmentationConfig
-    from safeland.segmentation.factory import make_segmenter
-
-    seg_cfg = cfg.segmentation
-    if not has_truth and seg_cfg.backend in ("truth", "noisy"):
-        log(f"segmentation.backend {seg_cfg.backend!r} needs simulator truth; using the model")
-        seg_cfg = SegmentationConfig(
-            backend="model", model_path=seg_cfg.model_path, threads=seg_cfg.threads
-        )
-    return make_segmenter(seg_cfg)
-
-
 def _warm_up(cfg: Any) -> None:
     """One throwaway frame through a pipeline, so the map kernels are compiled before the
     first live frame (the first fuse otherwise stalls the loop for a second)."""
@@ -103,11 +90,10 @@ def _warm_up(cfg: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Connect, run the live loop, clean up, report."""
-    from safeland.behavior.tree import LandingTree
     from safeland.camera.source import open_camera
     from safeland.core.config import load_config
     from safeland.core.errors import InvalidInputError
-    from safeland.core.pipeline import LandingPipeline
+    from safeland.drive.assembly import build_pipeline
     from safeland.drive.live import LiveLoop, run_headless
     from safeland.mavlink.link import MavlinkLink
 
@@ -155,9 +141,8 @@ def run(args: argparse.Namespace) -> int:
             f"MAVLink {state.mavlink_version}"
         )
         camera.start()
-        pipeline = LandingPipeline(
-            cfg, segmenter=_segmenter(cfg, camera.has_truth, log), behavior=LandingTree(cfg)
-        )
+        # the configured segmenter; a truth-based one needs a camera with truth (sim:)
+        pipeline = build_pipeline(cfg, source="live", has_truth=camera.has_truth, log=log)
         if args.record:
             from safeland.recording.recorder import Recorder
 
@@ -204,7 +189,10 @@ def run(args: argparse.Namespace) -> int:
     final = link.state()
     summary = {"stats": stats.to_json(), "link": final.to_json(), "events": list(loop.events)}
     log(
-        f"{stats.frames} frames at {stats.frame_hz:.1f} Hz; telemetry->decision latency p50 "
+        f"{stats.frames} frames at {stats.frame_hz:.1f} Hz ({stats.frames_dropped} dropped; "
+        f"segmentation p50 {stats.segment_ms_p50:.0f} ms, {stats.segment_cpu_ms_p50:.0f} ms CPU; "
+        f"frame->decision p50 {stats.frame_age_ms_p50:.0f} ms; process CPU "
+        f"{stats.cpu_cores:.2f} cores); telemetry->decision latency p50 "
         f"{stats.latency_ms_p50:.1f} ms p95 {stats.latency_ms_p95:.1f} ms; "
         f"link losses {stats.link_losses}; bad CRC {final.bad_crc}, garbage {final.garbage}; "
         f"{'landed' if stats.landed else 'not landed'}"
