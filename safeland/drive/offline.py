@@ -361,8 +361,14 @@ def process_flight(
     topics: Mapping[str, str] | None = None,
     progress: bool = True,
     prefetch_segmentation: bool = True,
+    flight: Flight | None = None,
+    segmenter_obj: Segmenter | None = None,
 ) -> dict[str, Any]:
     """Run the pipeline on every frame of a recording and return the summary.
+
+    `flight`: an already open flight (e.g. `safeland.recording.video.VideoFlight`) instead of
+    opening `path`; one without raw messages to copy (`raw_messages = False`) is re-recorded
+    frame by frame. `segmenter_obj`: a `Segmenter` to use instead of `segmenter`'s rule.
 
     Returns:
         The summary: frames, frames_skipped, duration_s, wall_s, realtime_factor, phases,
@@ -384,9 +390,11 @@ def process_flight(
     if out is not None and Path(out).resolve() == Path(path).resolve():
         raise RecordingError(f"--out {out}: would overwrite the flight being read")
     wall0 = time.perf_counter()
-    flight = open_flight(path, topics, config=cfg)
+    if flight is None:
+        flight = open_flight(path, topics, config=cfg)
+    copy_raw = getattr(flight, "raw_messages", True)
     with flight:
-        mode, pipe = recording_pipeline(flight, cfg, segmenter)
+        mode, pipe = recording_pipeline(flight, cfg, segmenter_obj or segmenter)
         rec = None
         copier = None
         if out is not None:
@@ -400,7 +408,7 @@ def process_flight(
                     "behavior": type(pipe.behavior).__name__,
                 },
             )
-            copier = _Copier(flight, rec)
+            copier = _Copier(flight, rec) if copy_raw else None
         tm = ProcessTimings(index_s=flight.index_wall_s)
         phases: list[dict[str, Any]] = []
         spots: list[dict[str, Any]] = []
@@ -473,6 +481,8 @@ def process_flight(
                         rec.write_telemetry_decision(td)
                 if rec is not None:
                     t1 = time.perf_counter()
+                    if not copy_raw:
+                        rec.write_frame(st.frame)
                     rec.write_decision(st.decision)
                     tm.write_s += time.perf_counter() - t1
                 account(st.decision)

@@ -35,6 +35,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="override a detected topic (roles: camera, camera_info, pose, agl, truth, ...)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    from safeland.cli.commands.process_video import add_video_args
+
+    add_video_args(p)
     p.set_defaults(func=run)
 
 
@@ -72,6 +75,10 @@ def parse_topics(items: list[str]) -> dict[str, str]:
 
 def run(args: argparse.Namespace) -> int:
     """Process the flight, print a short summary, write --json."""
+    if getattr(args, "video", None):
+        from safeland.cli.commands.process_video import run_video
+
+        return run_video(args)
     from safeland.core.config import load_config
     from safeland.core.errors import SafelandError, SafelandWarning
     from safeland.drive.offline import process_flight
