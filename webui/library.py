@@ -43,6 +43,7 @@ from webui.library_views import (
     SORT_KEYS,
     aligned_xyz,
     compare_html,
+    drop_zone_html,
     iframe,
     library_table_html,
     sort_flights,
@@ -229,6 +230,7 @@ class LibraryApp:
         with h["upload_folder"]:
             if self.token:
                 h["token"] = gui.add_text("Upload token", initial_value="")
+            h["drop"] = gui.add_html(drop_zone_html())
             h["upload"] = gui.add_upload_button("Upload a flight", icon=viser.Icon.UPLOAD)
             h["upload_status"] = gui.add_html(self._status_html("", "idle"))
         h["library_folder"] = gui.add_folder("Library")

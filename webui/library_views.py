@@ -19,6 +19,7 @@ __all__ = [
     "aligned_xyz",
     "cell",
     "compare_html",
+    "drop_zone_html",
     "iframe",
     "library_table_html",
     "sort_flights",
@@ -228,4 +229,43 @@ def iframe(doc: str, *, height: int = 640) -> str:
     return (
         f"<iframe class='sl-report' sandbox='' srcdoc=\"{escape(doc, quote=True)}\" "
         f"style='width:100%;height:{height}px;border:1px solid #ddd;background:white'></iframe>"
+    )
+
+
+#: a 1x1 GIF: its `onload` runs the drop script (viser inserts HTML as innerHTML, where a
+#: `<script>` would not run)
+_GIF = "data:image/gif;base64,R0lGODlhAQABAAAAACH5BAEKAAEALAAAAAABAAEAAAICTAEAOw=="
+#: a file dropped anywhere on the page goes to viser's upload button (its hidden file input), so
+#: it takes the same path as a picked file: the size check, the token, the readers. A drop is
+#: always kept from the browser (which would otherwise leave the page to show the file).
+_DROP_JS = """(function(){
+  if (window.__slDrop) return; window.__slDrop = 1;
+  var zone = function(){ return document.getElementById('sl-drop'); };
+  var over = function(on){ var z = zone(); if (z) z.dataset.over = on ? '1' : ''; };
+  window.addEventListener('dragover', function(e){ e.preventDefault(); over(true); });
+  window.addEventListener('dragleave', function(e){ if (!e.relatedTarget) over(false); });
+  window.addEventListener('drop', function(e){
+    e.preventDefault(); over(false);
+    var fs = e.dataTransfer && e.dataTransfer.files;
+    var inp = document.querySelector('input[type=file]');
+    var z = zone();
+    if (!fs || !fs.length || !inp || !z) return;
+    var dt = new DataTransfer(); dt.items.add(fs[0]);
+    z.dataset.dropped = fs[0].name;
+    inp.files = dt.files;
+    inp.dispatchEvent(new Event('change', {bubbles: true}));
+  });
+})();"""
+
+
+def drop_zone_html() -> str:
+    """The drop target: a file dropped on it (or anywhere on the page) is uploaded like a picked
+    one, through viser's upload button."""
+    return (
+        "<style>#sl-drop{border:2px dashed #aaa;border-radius:6px;padding:10px;text-align:center;"
+        "font-size:12px;color:#555}#sl-drop[data-over='1']{border-color:#1f6feb;"
+        "background:#ddf4ff}</style><div id='sl-drop' data-over='' data-dropped=''>"
+        "Drop a flight file here (or anywhere on the page)</div>"
+        f"<img alt='' src='{_GIF}' style='display:none' "
+        f'onload="{escape(_DROP_JS, quote=True)}">'
     )

@@ -4,6 +4,7 @@ oversize file is refused before it is sent; two flights compared, one opened, ba
 
 from __future__ import annotations
 
+import base64
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
@@ -118,12 +119,14 @@ def test_upload_a_real_log_and_a_garbage_file(
     link = page.locator("#sl-open-link").first
     link.wait_for(timeout=60_000)
     assert page.locator("#sl-view[data-kind='telemetry review']").count() == 1
-    link.click()
+    # the next page loads viser's client again: slow on a loaded machine, so wait for what it
+    # shows rather than for the navigation to settle inside the click
+    link.click(no_wait_after=True)
     back = page.locator("a:has-text('Back to the library')").first
-    back.wait_for(timeout=45_000)
+    back.wait_for(timeout=90_000)
     assert page.url != library.url
-    back.click()
-    page.locator("#sl-library[data-total='2']").first.wait_for(timeout=45_000)
+    back.click(no_wait_after=True)
+    page.locator("#sl-library[data-total='2']").first.wait_for(timeout=90_000)
     assert page.url == library.url
 
 
@@ -147,3 +150,46 @@ def test_oversize_is_refused_before_it_is_sent(
         assert state == "ok", text
     finally:
         app.stop()
+
+
+def _drop(page: Any, path: Path) -> tuple[str, str]:
+    """Drop a file onto the page's drop zone as a browser does (a DataTransfer holding it)."""
+    status = page.locator("#sl-upload-status").first
+    before = _status(status)
+    dt = page.evaluate_handle(
+        """([name, b64]) => {
+            const bin = Uint8Array.from(atob(b64), (c) => c.charCodeAt(0));
+            const dt = new DataTransfer();
+            dt.items.add(new File([bin], name));
+            return dt;
+        }""",
+        [path.name, base64.b64encode(path.read_bytes()).decode()],
+    )
+    page.dispatch_event("#sl-drop", "dragover", {"dataTransfer": dt})
+    assert page.locator("#sl-drop").first.get_attribute("data-over") == "1"
+    page.dispatch_event("#sl-drop", "drop", {"dataTransfer": dt})
+    seen: list[tuple[str, str]] = []
+
+    def settled() -> bool:
+        seen.append(_status(status))
+        return seen[-1][0] in ("ok", "refused") and seen[-1] != before
+
+    wait_until(settled, 60, f"the page to say what became of the dropped {path.name}")
+    return seen[-1]
+
+
+def test_a_file_dropped_on_the_page_is_uploaded(
+    library: LibraryApp, new_page: Any, shared_dir: Path, tmp_path: Path
+) -> None:
+    page = new_page()
+    _open(page, library.url, 1)
+    state, text = _drop(page, shared_dir / "data" / "logs" / "ardupilot_vtol.tlog")
+    assert state == "ok" and text.startswith("ardupilot_vtol.tlog: stored as uploads/"), text
+    assert page.locator("#sl-drop").first.get_attribute("data-dropped") == "ardupilot_vtol.tlog"
+    page.locator("#sl-library[data-total='2']").first.wait_for(timeout=20_000)
+    garbage = tmp_path / "notes.tlog"
+    garbage.write_bytes(b"not a log at all\n" * 50)
+    state, text = _drop(page, garbage)
+    assert state == "refused" and text.startswith("notes.tlog: "), text
+    assert page.url == library.url  # the browser did not leave the page to show the file
+    assert len(list((library.index.root / "uploads").iterdir())) == 1
