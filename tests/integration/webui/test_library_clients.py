@@ -328,3 +328,37 @@ def test_compare_overlays_the_tracks_at_the_alignment_point(
     p.click("Clear compare")
     _wait(lambda: "data-kind" not in p.html("sl-view"), 10, "back to the library")
     p.c.close()
+
+
+def test_two_browsers_upload_at_once(lib: Callable[..., LibraryApp], shared_dir: Path) -> None:
+    app = lib()
+    d = app.index.root
+    logs = shared_dir / "data/logs"
+    a, b = (
+        (logs / "arducopter_log171.bin").read_bytes(),
+        (logs / "ardupilot_vtol.tlog").read_bytes(),
+    )
+    p, q = Page(app), Page(app)
+    # interleave the two transfers part by part, as two tabs sending at once do
+    ca = [a[i : i + PART] for i in range(0, len(a), PART)]
+    cb = [b[i : i + PART] for i in range(0, len(b), PART)]
+    ta = p.start_upload("../../a.bin", len(a), len(ca))
+    tb = q.start_upload("b;rm -rf.tlog", len(b), len(cb))
+    for i in range(max(len(ca), len(cb))):
+        if i < len(ca):
+            p.part(ta, i, ca[i])
+        if i < len(cb):
+            q.part(tb, i, cb[i])
+    sa = p.wait_html("sl-upload-status", "stored as", 120)
+    sb = q.wait_html("sl-upload-status", "stored as", 120)
+    assert "a.bin: stored as uploads/" in sa and "(dataflash)" in sa
+    assert "b_rm -rf.tlog: stored as uploads/" in sb and "(tlog)" in sb
+    stored = _contents(d)
+    assert len(stored) == 2 and all(s.startswith(f"{UPLOAD_DIR}/") for s in stored)
+    assert sorted((d / s).read_bytes() for s in stored) == sorted([a, b])
+    assert not any((d / TMP_DIR).iterdir())
+    # each browser's table lists both
+    for page in (p, q):
+        page.wait_html("sl-library", "data-total='2'", 30)
+    p.c.close()
+    q.c.close()
