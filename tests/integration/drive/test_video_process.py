@@ -180,7 +180,9 @@ def test_camera_info_files(sim: SimFlight, tmp_path: Path) -> None:
         assert fr.camera.fx == pytest.approx(150.0)
 
 
-def test_a_recording_with_pose_and_agl_but_no_camera(sim: SimFlight, tmp_path: Path) -> None:
+def test_a_recording_or_rosbag2_with_pose_and_agl_but_no_camera(
+    sim: SimFlight, tmp_path: Path
+) -> None:
     rec_path = tmp_path / "telemetry.mcap"
     base_ns = int(UNIX0_S * 1e9)
     lead_t = np.arange(0.04, LOG_LEAD_S, 0.04)
@@ -197,6 +199,18 @@ def test_a_recording_with_pose_and_agl_but_no_camera(sim: SimFlight, tmp_path: P
     # the recording's t_s = 0 is its first message, the first hover pose at log t = 0.04 s
     assert abs(s["sync"]["offset_s"] - (sim.offset_s - lead_t[0])) < FRAME_S
     assert [p["phase"] for p in s["phases"]] == [p for _, p in sim.phases]
+    # the same file as a rosbag2 folder (MCAP storage) gives the same telemetry and offset
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    (bag / "bag_0.mcap").write_bytes(rec_path.read_bytes())
+    (bag / "metadata.yaml").write_text(
+        "rosbag2_bagfile_information:\n  version: 5\n  storage_identifier: mcap\n"
+        "  relative_file_paths: [bag_0.mcap]\n"
+    )
+    track = open_telemetry(bag)
+    assert track.kind == "recording" and track.agl_source == "Range topic"
+    sync = sync_video(track, probe_video(sim.video), "auto")
+    assert abs(sync.offset_s - s["sync"]["offset_s"]) < 1e-3
 
 
 def _refused(args: list[str], capsys: pytest.CaptureFixture[str], named: Path) -> str:
