@@ -5,6 +5,7 @@ report, a recording its replay page (with a link back to the library), and the f
 
 from __future__ import annotations
 
+import html
 import shutil
 import time
 import urllib.request
@@ -228,6 +229,19 @@ def test_a_client_that_sends_more_than_it_declared_is_cut_off(
     p.part(tid, 2, b"\xfe" * 10)
     p.c.pump(0.5)
     assert _contents(app.index.root) == [] and app.index.summaries() == []
+    # over the limit by its declared size: refused at the start, its parts never buffered
+    big = (shared_dir / "data/logs/arducopter_log171.bin").read_bytes()[:2_500_000]
+    tid = p.start_upload("big.bin", len(big), 5)
+    status = html.unescape(p.wait_html("sl-upload-status", "big.bin"))
+    assert status.endswith("big.bin: 2.5 MB is over this server's upload limit of 2 MB "
+                           "(--max-upload-mb); nothing was stored</div>")  # fmt: skip
+    n_updates = len(p.c.updates)
+    for i in range(5):
+        p.part(tid, i, big[i * PART : (i + 1) * PART])
+    p.c.pump(1.0)
+    assert html.unescape(p.html("sl-upload-status")) == status  # no part was taken in
+    assert not any("ardupilot" in str(u) or "checking" in str(u) for u in p.c.updates[n_updates:])
+    assert _contents(app.index.root) == []
     # the same connection can still upload a real file
     p.upload("bin.bin", (shared_dir / "data/logs/ardupilot_pymavlink_test.bin").read_bytes())
     assert "stored as uploads/" in p.wait_html("sl-upload-status", "data-state='ok'")
