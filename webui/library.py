@@ -53,6 +53,8 @@ __all__ = ["LibraryApp", "build_library"]
 
 #: child pages (replay, telemetry review) kept open at once; the oldest is stopped beyond
 _MAX_CHILD_PAGES = 3
+#: formats whose page is the telemetry review (the others replay)
+_LOG_FORMATS = ("ulog", "dataflash", "dataflash_text", "tlog")
 
 # -- the server ---------------------------------------------------------------------------------
 
@@ -106,8 +108,8 @@ class LibraryApp:
 
         if not 0 < max_upload_mb <= 1_000_000:
             raise ConfigError(f"--max-upload-mb: must be in (0, 1000000], got {max_upload_mb}")
-        check_upload_host(host, upload_token)
         policy = default_policy()
+        check_upload_host(host, upload_token, behind_proxy=policy.behind_proxy)
         if not is_loopback(host):
             check_network_bind(host, behind_proxy=policy.behind_proxy)
         root = Path(data_dir)
@@ -117,6 +119,7 @@ class LibraryApp:
             raise ConfigError(f"--data {root}: cannot create ({err.strerror or err})") from err
         check_port_free(host, port)
         self.host = host
+        self.behind_proxy = policy.behind_proxy
         self.token = upload_token
         self.log = log or (lambda line: None)
         self.index = FlightIndex(root)
@@ -428,6 +431,15 @@ class LibraryApp:
                 self._show(v, "<div id='sl-view' data-kind='campaign'>" + iframe(doc) + "</div>")
                 self._flight_status(v, f"{rel}: campaign report", "ok")
                 return
+            if self.behind_proxy:  # a page on a port of its own: not what the proxy forwards
+                kind = "telemetry review" if s.format in _LOG_FORMATS else "replay"
+                self._flight_status(
+                    v,
+                    f"{rel}: the {kind} page opens on a port of its own, which the reverse "
+                    f"proxy does not forward; on the server: safeland replay {path}",
+                    "refused",
+                )
+                return
             child = self._child_page(rel, path, s.format)
         except SafelandError as err:
             self._flight_status(v, str(err), "refused")
@@ -435,11 +447,7 @@ class LibraryApp:
         except Exception as err:
             self._flight_status(v, f"{rel}: {type(err).__name__}: {err}", "refused")
             return
-        kind = (
-            "telemetry review"
-            if s.format in ("ulog", "dataflash", "dataflash_text", "tlog")
-            else "replay"
-        )
+        kind = "telemetry review" if s.format in _LOG_FORMATS else "replay"
         self._show(
             v,
             f"<div id='sl-view' data-kind='{kind}'><p><b>{escape(rel)}</b>: the {kind} page "
@@ -454,7 +462,7 @@ class LibraryApp:
             if rel in self._children:
                 return self._children[rel]
         back = f"[← Back to the library]({self.url})"
-        if fmt in ("ulog", "dataflash", "dataflash_text", "tlog"):
+        if fmt in _LOG_FORMATS:
             from webui.log_replay import build_log_replay
 
             app: Any = build_log_replay(path, host=self.host, port=0)

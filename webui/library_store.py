@@ -44,17 +44,23 @@ _EXT = {
 }
 
 
-def check_upload_host(host: str, token: str) -> None:
-    """Refuse to accept uploads from beyond this machine without a token.
+def check_upload_host(host: str, token: str, *, behind_proxy: bool = False) -> None:
+    """Refuse to accept uploads from beyond this machine without a token: a non-loopback host,
+    or any host behind a reverse proxy (which brings the network to a loopback bind).
 
     Raises:
-        ConfigError: a non-loopback host and no upload token.
+        ConfigError: such a host and no upload token.
     """
     from webui.app import is_loopback
 
-    if not is_loopback(host) and not token:
+    if not token and (behind_proxy or not is_loopback(host)):
+        why = (
+            "--behind-proxy: the page serves beyond this machine"
+            if behind_proxy
+            else f"--host {host}: not a loopback address"
+        )
         raise ConfigError(
-            f"--host {host} is not a loopback address: set --upload-token TOKEN (or "
+            f"{why}: set --upload-token TOKEN (or "
             "SAFELAND_UPLOAD_TOKEN) before accepting uploads from beyond this machine"
         )
     if token and len(token) < 12:

@@ -54,7 +54,8 @@ def run(args: argparse.Namespace) -> int:
     from webui.library import build_library, check_upload_host
     from webui.network import NetworkPolicy, set_default_policy
 
-    check_upload_host(args.host, token)  # before anything binds or reads
+    # before anything binds or reads
+    check_upload_host(args.host, token, behind_proxy=args.behind_proxy)
     set_default_policy(NetworkPolicy(behind_proxy=args.behind_proxy))
     from webui.demo import serve_forever
 

@@ -376,3 +376,29 @@ def test_two_browsers_upload_at_once(lib: Callable[..., LibraryApp], shared_dir:
         page.wait_html("sl-library", "data-total='2'", 30)
     p.c.close()
     q.c.close()
+
+
+def test_behind_a_proxy_pages_on_their_own_port_are_not_offered(
+    lib: Callable[..., LibraryApp],
+) -> None:
+    from webui.network import NetworkPolicy, default_policy, set_default_policy
+
+    before = default_policy()
+    set_default_policy(NetworkPolicy(behind_proxy=True))
+    try:
+        app = lib(upload_token=TOKEN, files=[REPO / "replays/clean_landing.mcap",
+                  REPO / "tests/unit/analysis/data/truth_excerpt_results.json"])  # fmt: skip
+    finally:
+        set_default_policy(before)
+    p = Page(app)
+    p.wait_html("sl-library", "data-total='2'")
+    p.choose("Flight", "clean_landing.mcap")
+    p.click("Open")
+    status = p.wait_html("sl-flight-status", "data-state='refused'")
+    assert "clean_landing.mcap: the replay page opens on a port of its own" in status
+    assert f"safeland replay {app.index.root / 'clean_landing.mcap'}" in status
+    assert "data-kind" not in p.html("sl-view") and len(app._children) == 0
+    p.choose("Flight", "truth_excerpt_results.json")  # served in place: still opens
+    p.click("Open")
+    p.wait_html("sl-view", "data-kind='campaign'")
+    p.c.close()

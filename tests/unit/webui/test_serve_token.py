@@ -23,6 +23,10 @@ def test_loopback_needs_no_token_but_the_network_does() -> None:
     check_upload_host("0.0.0.0", "a-long-enough-token")
     with pytest.raises(ConfigError, match="at least 12"):
         check_upload_host("0.0.0.0", "short")
+    # behind a reverse proxy a loopback bind serves the network: the token is needed there too
+    with pytest.raises(ConfigError, match="--behind-proxy: the page serves beyond this machine"):
+        check_upload_host("127.0.0.1", "", behind_proxy=True)
+    check_upload_host("127.0.0.1", "a-long-enough-token", behind_proxy=True)
 
 
 def test_serve_on_a_network_without_a_token_refuses_to_start(
@@ -34,7 +38,7 @@ def test_serve_on_a_network_without_a_token_refuses_to_start(
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "Traceback" not in err
-    assert "--host 0.0.0.0 is not a loopback address" in err and "--upload-token" in err
+    assert "--host 0.0.0.0: not a loopback address" in err and "--upload-token" in err
     assert not lib.exists()  # refused before the folder is made or a port is bound
 
 
@@ -67,3 +71,15 @@ def test_bad_options_are_one_line(
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and words in err and "Traceback" not in err
+
+
+def test_serve_behind_a_proxy_without_a_token_refuses_to_start(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.delenv("SAFELAND_UPLOAD_TOKEN", raising=False)
+    lib = tmp_path / "lib"
+    argv = ["serve", "--data", str(lib), "--behind-proxy", "--port", "0", "--no-browser"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--behind-proxy" in err and "--upload-token" in err
+    assert not lib.exists()
