@@ -19,6 +19,7 @@ __all__ = [
     "aligned_xyz",
     "cell",
     "compare_html",
+    "compare_map2d",
     "drop_zone_html",
     "iframe",
     "library_table_html",
@@ -39,8 +40,8 @@ SORT_KEYS: dict[str, tuple[str, bool]] = {
     "false positives": ("false_positives", True),
 }
 ALIGN_CHOICES = ("touchdown", "first intervention")
-#: one colour per compared flight, in order
-COLORS = ("#1f6feb", "#cf222e", "#2da44e", "#8250df", "#d4a72c", "#0a8f8f", "#bf3989", "#fb8500")
+#: one colour per compared flight, in order (no red: the 2D map's touchdown crosses are red)
+COLORS = ("#1f6feb", "#2da44e", "#8250df", "#d4a72c", "#0a8f8f", "#bf3989", "#fb8500", "#57606a")
 
 
 def cell(v: Any, nd: int = 2) -> str:
@@ -125,10 +126,8 @@ def _align_t(t: FlightTrack, align: str) -> float | None:
     return t.first_intervention_t_s if align == "first intervention" else t.touchdown_t_s
 
 
-def aligned_xyz(t: FlightTrack, align: str) -> np.ndarray:
-    """The track moved so that the vehicle's ground position at the alignment point (touchdown
-    or first intervention; its first fix without one) is the origin: flights flown from other
-    homes overlay where they matter. Heights are kept. Rows without a fix are dropped."""
+def _aligned(t: FlightTrack, align: str) -> tuple[np.ndarray, np.ndarray]:
+    """(times, positions) of the fixes, moved as `aligned_xyz` says."""
     xyz = np.asarray(t.xyz_m, dtype=np.float64).reshape(-1, 3)
     ts = np.asarray(t.t_s, dtype=np.float64).reshape(-1)
     n = min(len(xyz), len(ts))
@@ -136,10 +135,80 @@ def aligned_xyz(t: FlightTrack, align: str) -> np.ndarray:
     ok = np.all(np.isfinite(xyz), axis=1)
     xyz, ts = xyz[ok], ts[ok]
     if len(xyz) == 0:
-        return xyz
+        return ts, xyz
     t0 = _align_t(t, align)
     i = 0 if t0 is None else int(np.argmin(np.abs(ts - t0)))
-    return xyz - np.array([xyz[i, 0], xyz[i, 1], 0.0])
+    return ts, xyz - np.array([xyz[i, 0], xyz[i, 1], 0.0])
+
+
+def aligned_xyz(t: FlightTrack, align: str) -> np.ndarray:
+    """The track moved so that the vehicle's ground position at the alignment point (touchdown
+    or first intervention; its first fix without one) is the origin: flights flown from other
+    homes overlay where they matter. Heights are kept. Rows without a fix are dropped."""
+    return _aligned(t, align)[1]
+
+
+def _rgb(hex_color: str) -> tuple[int, int, int]:
+    return int(hex_color[1:3], 16), int(hex_color[3:5], 16), int(hex_color[5:7], 16)
+
+
+def compare_map2d(tracks: Sequence[FlightTrack], align: str, *, size_px: int = 520) -> Any:
+    """The tracks on the operator's 2D map (`webui.map2d.render_track2d`: north up, scale bar,
+    north arrow), one colour per flight as in `COLORS`, moved as `aligned_xyz` says, each
+    touchdown a red cross. Returns the `Map2D` (image and pixel mapping), or None when no
+    flight has two fixes."""
+    from webui.map2d import render_track2d
+
+    xys: list[np.ndarray] = []
+    cols: list[np.ndarray] = []
+    tds: list[np.ndarray] = []
+    gap = np.full((1, 2), np.nan)
+    for i, t in enumerate(tracks):
+        ts, xyz = _aligned(t, align)
+        if len(xyz) < 2:
+            continue
+        rgb = np.array(_rgb(COLORS[i % len(COLORS)]), dtype=np.uint8)
+        if xys:  # a NaN row between flights: the two segments through it are not drawn
+            xys.append(gap)
+            cols.append(np.repeat(rgb[None], 2, axis=0))
+        xys.append(xyz[:, :2])
+        cols.append(np.repeat(rgb[None], len(xyz) - 1, axis=0))
+        if t.touchdown_t_s is not None:
+            tds.append(xyz[int(np.argmin(np.abs(ts - t.touchdown_t_s))), :2])
+    if not xys:
+        return None
+    m = render_track2d(
+        np.concatenate(xys),
+        np.concatenate(cols),
+        None,
+        float("nan"),
+        size_px=size_px,
+        touchdowns_xy_m=np.array(tds).reshape(-1, 2),
+        min_window_m=40.0,
+    )
+    return m
+
+
+def _map2d_html(tracks: Sequence[FlightTrack], align: str) -> str:
+    import base64
+
+    from webui.map2d import encode_map2d
+
+    m = compare_map2d(tracks, align)
+    if m is None:
+        return "<p class='note'>no positions for the 2D map</p>"
+    rgb = m.rgb
+    fmt, data = encode_map2d(rgb, jpeg_quality=90)
+    legend = " ".join(
+        f"<span style='color:{COLORS[i % len(COLORS)]}'>&#9632; {escape(t.name)}</span>"
+        for i, t in enumerate(tracks)
+    )
+    return (
+        f"<div id='sl-compare-map2d'><h3>2D map (north up), the {escape(align)} points "
+        f"together</h3><img alt='2D map of the compared tracks' width='{rgb.shape[1]}' "
+        f"src='data:image/{fmt};base64,{base64.b64encode(data).decode()}'>"
+        f"<div class='note'>{legend}; red crosses: touchdowns</div></div>"
+    )
 
 
 def _plan_view(tracks: Sequence[FlightTrack], align: str) -> str:
@@ -216,8 +285,11 @@ def compare_html(tracks: Sequence[FlightTrack], *, align: str) -> str:
         "<h1>Compare flights</h1>"
         + "".join(f"<p class='note'>{escape(n)}</p>" for n in notes)
         + plot
+        + "<div style='display:flex;gap:12px;flex-wrap:wrap;align-items:flex-start'>"
         + "<div id='sl-compare-plan'>"
         + _plan_view(tracks, align)
+        + "</div>"
+        + _map2d_html(tracks, align)
         + "</div><h2>Response latencies</h2><div id='sl-compare-latency' "
         "style='display:flex;gap:12px;flex-wrap:wrap'>" + "".join(cols) + "</div>"
     )

@@ -10,7 +10,14 @@ import pytest
 
 from safeland.analysis.library import FlightSummary, FlightTrack
 from webui.library_store import safe_display_name
-from webui.library_views import aligned_xyz, compare_html, library_table_html, sort_flights
+from webui.library_views import (
+    COLORS,
+    aligned_xyz,
+    compare_html,
+    compare_map2d,
+    library_table_html,
+    sort_flights,
+)
 
 
 def _flights() -> list[FlightSummary]:
@@ -79,7 +86,7 @@ def test_compare_aligns_on_the_chosen_point() -> None:
     page = compare_html([a, b], align="first intervention")
     assert "<td>+1.00</td><td>0.250</td>" in page
     assert "b.mcap: no first intervention, aligned on its start" in page
-    assert page.count("<h3") == 2 and "<svg" in page
+    assert page.count("<h3 style='color:") == 2 and "<svg" in page  # one column per flight
 
 
 def test_display_name_never_carries_a_path() -> None:
@@ -110,3 +117,35 @@ def test_tracks_overlay_at_the_alignment_point() -> None:
     page = compare_html([a, far], align="touchdown")
     plan = page.split("<div id='sl-compare-plan'>")[1].split("</div>")[0]
     assert "Tracks from above, touchdown at 0, 0" in plan and plan.count("<polyline") >= 2
+
+
+def _has(img: np.ndarray, hex_color: str) -> np.ndarray:
+    rgb = [int(hex_color[k : k + 2], 16) for k in (1, 3, 5)]
+    return np.all(np.abs(img.astype(int) - rgb) <= 10, axis=2)
+
+
+def test_the_2d_map_overlays_the_tracks_at_the_alignment_point() -> None:
+    from webui.map2d import TOUCHDOWN_RGB
+
+    a = _track("a.mcap", touchdown=20.0, first=5.0, lat=0.25)  # flies east, lands at x = 20
+    # another home 500 m away, flying north and landing 10 m short of its end
+    t = a.t_s
+    xyz = np.stack([500.0 + 0.0 * t, -300.0 + np.minimum(t, 10.0), a.height_m], axis=1)
+    b = FlightTrack("b.mcap", t, xyz, a.height_m, "AGL", 10.0, None, ())
+    m = compare_map2d([a, b], "touchdown", size_px=400)
+    assert m is not None and m.rgb.shape == (400, 400, 3)
+    img = m.rgb
+    u0, v0 = (m.A_px_world @ np.array([0.0, 0.0, 1.0])).tolist()  # the origin's pixel
+    for color in COLORS[:2]:
+        assert _has(img, color).sum() > 50, color  # both flights are drawn
+    # both touchdowns are at the origin: one red cross there, none elsewhere
+    red = np.argwhere(np.all(img == TOUCHDOWN_RGB, axis=2))
+    assert len(red) > 10 and np.abs(red.mean(axis=0) - [v0, u0]).max() < 3
+    # flight a comes from the west (left of the origin), flight b from the south (below it)
+    ya, xa = np.argwhere(_has(img, COLORS[0])).mean(axis=0)
+    yb, xb = np.argwhere(_has(img, COLORS[1])).mean(axis=0)
+    assert xa < u0 - 50 and abs(ya - v0) < 10 and yb > v0 + 20 and abs(xb - u0) < 10
+    assert m.px_per_m == pytest.approx(10.0)  # a 40 m window: unaligned, 580 m would not fit
+    page = compare_html([a, b], align="touchdown")
+    assert "id='sl-compare-map2d'" in page and "src='data:image/" in page
+    assert compare_map2d([], "touchdown") is None
