@@ -134,10 +134,10 @@ class _Guard:
 
 @dataclass(frozen=True, slots=True)
 class _Segmented:
-    """A camera frame with the telemetry of its arrival and its segmentation (worker output)."""
+    """A camera frame, the pipeline frame made of it with the pose of its arrival (segmented
+    when mappable), and the segmentation time (worker output)."""
 
     cf: CameraFrame
-    tel: Telemetry
     frame: Frame
     segment_ms: float
 
@@ -209,7 +209,7 @@ class _SegmentationWorker:
                 with self._cond:
                     if self._result is not None:
                         self.dropped += 1  # segmented, but a newer one is here first
-                    self._result = _Segmented(cf, tel, frame, seg_ms)
+                    self._result = _Segmented(cf, frame, seg_ms)
                     self._cond.notify_all()
         except BaseException as err:  # handed to the loop thread, which raises it
             with self._cond:
