@@ -7,13 +7,14 @@ snapshot's drawn fields), into reused buffers, and sent (JPEG, or PNG while smal
 its pixels changed. Pages without a semantic map (an autopilot log's review) draw their own
 image (`webui.map2d.render_track2d`) and hand it to `publish`.
 
-The 3D view is optional per browser: a "3D view" checkbox hides the 3D canvas with a per-client
-style. Its default comes from the browser itself: a small script in a per-client HTML element
-(viser inserts HTML as innerHTML, so an `<img onload>` handler runs; a `<script>` would not)
-reads the WebGL renderer string and, for a software renderer (SwiftShader, llvmpipe, ...) or no
-WebGL, leaves the view off; otherwise it ticks the checkbox, which viser sends back like any
-click. `?view=3d` or `?view=2d` in the page URL overrides the detection. The renderer string
-the page found is in `document.documentElement.dataset.slRenderer`.
+The 3D view is optional per browser: a "3D view" checkbox hides it with a per-client style, and
+the page then stops drawing it (no WebGL draw calls; see `HIDE_3D_CSS`). Its default comes from
+the browser itself: a small script in a per-client HTML element (viser inserts HTML as
+innerHTML, so an `<img onload>` handler runs; a `<script>` would not) reads the WebGL renderer
+string and, for a software renderer (SwiftShader, llvmpipe, ...) or no WebGL, leaves the view
+off; otherwise it ticks the checkbox, which viser sends back like any click. `?view=3d` or
+`?view=2d` in the page URL overrides the detection. The renderer string the page found is in
+`document.documentElement.dataset.slRenderer`.
 """
 
 from __future__ import annotations
@@ -42,10 +43,16 @@ __all__ = ["HIDE_3D_CSS", "MAP_ANCHOR_ID", "Map2DPanel", "detect_3d_html"]
 
 #: marks the map image: the div of this HTML element and the image's box are siblings
 MAP_ANCHOR_ID = "sl-map2d-anchor"
-#: with the 3D view off: hide the 3D canvas (three.js marks its canvas with data-engine; uPlot's
-#: plots are not hidden) and show the map large where the 3D view was, left of the panel
+#: with the 3D view off: move the 3D view's container, viser's in-view div (canvas < R3F's two
+#: divs < that div), out of the window and shrink it to 16 px: its IntersectionObserver then
+#: reads it as out of view and viser stops rendering (`DisableRender`), and a frame drawn anyway
+#: is 16 x 16 pixels. (`display: none` on the canvas alone, or on that div, leaves three.js
+#: drawing full-size frames every update into a hidden canvas.) The map is then drawn large
+#: where the 3D view was, left of the panel.
 HIDE_3D_CSS = (
-    "<style>canvas[data-engine] { display: none !important; }"
+    "<style>div:has(> div > div > canvas[data-engine]) { position: fixed !important;"
+    " left: -20000px !important; top: 0 !important; width: 16px !important;"
+    " height: 16px !important; }"
     f"div:has(> #{MAP_ANCHOR_ID}) + div img {{ position: fixed; left: 12px; top: 12px;"
     " width: auto !important; height: calc(100vh - 24px) !important;"
     " max-width: calc(100vw - 440px) !important; object-fit: contain; z-index: 1;"
