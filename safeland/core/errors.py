@@ -10,6 +10,7 @@ __all__ = [
     "SafelandError",
     "SafelandWarning",
     "SegmentationError",
+    "one_line",
 ]
 
 
@@ -39,3 +40,10 @@ class SegmentationError(SafelandError):
 
 class SafelandWarning(UserWarning):
     """Warnings of our own (recovered messages, skipped channels); errors in the test suite."""
+
+
+def one_line(err: BaseException, limit: int = 300) -> str:
+    """A third-party exception's text as one line (whitespace runs collapsed), at most `limit`
+    characters: what a `SafelandError` built from it may quote."""
+    text = " ".join(str(err).split()) or type(err).__name__
+    return text if len(text) <= limit else text[: limit - 1] + "…"

@@ -12,6 +12,7 @@ time when the log has a GPS clock).
 from __future__ import annotations
 
 import contextlib
+import functools
 import io
 import math
 from pathlib import Path
@@ -19,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from safeland.core.errors import RecordingError
+from safeland.core.errors import RecordingError, one_line
 from safeland.recording.autopilot_log import AutopilotLog, LogBuilder
 from safeland.recording.ned import enu_from_ned, quat_enu_flu_from_euler_ned
 
@@ -77,6 +78,41 @@ def _first_stamp(r: Any) -> float | None:
             return float(m._timestamp)
 
 
+class _BadFormatError(Exception):
+    """A format definition (FMT) pymavlink would loop on."""
+
+
+class _CheckedFormats(dict[Any, Any]):
+    """DFReader's table of formats, refusing a record length under 3 bytes (the header): with
+    one, DFReader steps back to the same record and reads it forever."""
+
+    def __setitem__(self, key: Any, fmt: Any) -> None:
+        if int(getattr(fmt, "len", 3)) < 3:
+            name = str(getattr(fmt, "name", key))
+            raise _BadFormatError(f"format {name!r} declares a record of {fmt.len} bytes")
+        super().__setitem__(key, fmt)
+
+
+@functools.cache
+def _binary_reader() -> type:
+    """DFReader_binary whose formats table is a `_CheckedFormats`."""
+    from pymavlink import DFReader
+
+    class Reader(DFReader.DFReader_binary):  # type: ignore[misc]
+        @property
+        def formats(self) -> _CheckedFormats:
+            return self.__dict__["_checked_formats"]  # type: ignore[no-any-return]
+
+        @formats.setter
+        def formats(self, value: dict[Any, Any]) -> None:
+            table = _CheckedFormats()
+            for k, v in value.items():
+                table[k] = v
+            self.__dict__["_checked_formats"] = table
+
+    return Reader
+
+
 def read_dataflash(path: str | Path, *, text: bool = False) -> AutopilotLog:
     """Read a DataFlash log with DFReader (binary, or text with `text=True`).
 
@@ -89,11 +125,11 @@ def read_dataflash(path: str | Path, *, text: bool = False) -> AutopilotLog:
     chatter = io.StringIO()
     try:
         with contextlib.redirect_stdout(chatter), contextlib.redirect_stderr(chatter):
-            r = DFReader.DFReader_text(str(p)) if text else DFReader.DFReader_binary(str(p))
+            r = DFReader.DFReader_text(str(p)) if text else _binary_reader()(str(p))
             t0 = _first_stamp(r)
             r.rewind()
     except Exception as err:
-        raise RecordingError(f"{p}: ArduPilot DataFlash log unreadable ({err})") from err
+        raise RecordingError(f"{p}: ArduPilot DataFlash log unreadable ({one_line(err)})") from err
     b = LogBuilder(p, "dataflash", "ArduPilot DataFlash")
     log = b.log
     log.autopilot = "ardupilot"
@@ -108,6 +144,7 @@ def read_dataflash(path: str | Path, *, text: bool = False) -> AutopilotLog:
     stat_arming: list[tuple[float, bool]] = []
     firmware = ""
     counts: dict[str, int] = {}
+    malformed: dict[str, int] = {}
     n = 0
     with contextlib.redirect_stdout(chatter), contextlib.redirect_stderr(chatter):
         while True:
@@ -127,66 +164,83 @@ def read_dataflash(path: str | Path, *, text: bool = False) -> AutopilotLog:
             stamps.append(t)
             if mt not in _TYPES:
                 continue
-            if mt == "ATT":
-                att.append((t, math.radians(m.Roll), math.radians(m.Pitch), math.radians(m.Yaw)))
-            elif mt in ekf:
-                if mt == "XKF1" and getattr(m, "C", 0) != 0:
-                    continue
-                ekf[mt].append((t, m.PN, m.PE, m.PD, m.VN, m.VE, m.VD))
-            elif mt == "POS":
-                rel = getattr(m, "RelHomeAlt", None)
-                if rel is not None:
-                    home["POS"].append((t, float(rel)))
-            elif mt == "CTUN":
-                if hasattr(m, "Alt") and hasattr(m, "BarAlt"):  # copter: Alt above home, m
-                    home["CTUN"].append((t, float(m.Alt)))
-            elif mt == "RFND":
-                if hasattr(m, "Dist"):
-                    stat = getattr(m, "Stat", _RFND_GOOD)
-                    orient = getattr(m, "Orient", 25)
-                    if stat == _RFND_GOOD and orient == 25:
-                        b.h_range.append((t, float(m.Dist)))
-                elif hasattr(m, "Dist1") and m.Dist1 > 0:  # older logs: centimetres
-                    b.h_range.append((t, float(m.Dist1) / 100.0))
-            elif mt == "TERR":
-                if getattr(m, "Status", 2) == 2:
-                    b.h_terrain.append((t, float(m.CHeight)))
-            elif mt == "MODE":
-                mode_nums.append((t, m.Mode if isinstance(m.Mode, str) else int(m.ModeNum)))
-            elif mt == "MSG":
-                txt = str(m.Message)
-                if not firmware and any(k in txt for k in ("Copter", "Plane", "Rover", "Sub")):
-                    firmware = txt
-                sev = "warning" if "failsafe" in txt.lower() or "error" in txt.lower() else "info"
-                b.messages.append((t, sev, txt))
-                if "failsafe" in txt.lower():
-                    b.failsafes.append((t, "failsafe", txt, "clear" in txt.lower()))
-            elif mt == "EV":
-                ev = int(m.Id)
-                if ev in (_EV_ARMED, _EV_DISARMED):
-                    ev_arming.append((t, ev == _EV_ARMED))
-                elif ev == _EV_LAND_COMPLETE:
-                    b.land.append((t, "touchdown", "LAND_COMPLETE"))
-                elif ev == _EV_LAND_MAYBE:
-                    b.land.append((t, "maybe_landed", "LAND_COMPLETE_MAYBE"))
-                elif ev == _EV_NOT_LANDED:
-                    b.land.append((t, "takeoff", "NOT_LANDED"))
-            elif mt == "ARM":
-                arm_records.append((t, bool(m.ArmState)))
-            elif mt == "STAT" and hasattr(m, "Armed"):
-                stat_arming.append((t, bool(m.Armed)))
-            elif mt == "ERR":
-                sub = ERR_SUBSYSTEMS.get(int(m.Subsys), f"SUBSYS_{int(m.Subsys)}")
-                code = int(m.ECode)
-                kind = "failsafe" if sub.startswith("FAILSAFE") else "error"
-                b.failsafes.append(
-                    (t, kind, f"{sub} {'resolved' if code == 0 else f'error {code}'}", code == 0)
-                )
-            elif mt in ("CAM", "TRIG"):
-                b.triggers.append(t)
-            elif mt == "RAD":
-                b.radio.append((t, float(m.RSSI), float(m.RemRSSI), float(m.RxErrors)))
+            try:  # a field missing or of another type: its FMT record is corrupt
+                if mt == "ATT":
+                    att.append(
+                        (t, math.radians(m.Roll), math.radians(m.Pitch), math.radians(m.Yaw))
+                    )
+                elif mt in ekf:
+                    if mt == "XKF1" and getattr(m, "C", 0) != 0:
+                        continue
+                    ekf[mt].append((t, m.PN, m.PE, m.PD, m.VN, m.VE, m.VD))
+                elif mt == "POS":
+                    rel = getattr(m, "RelHomeAlt", None)
+                    if rel is not None:
+                        home["POS"].append((t, float(rel)))
+                elif mt == "CTUN":
+                    if hasattr(m, "Alt") and hasattr(m, "BarAlt"):  # copter: Alt above home, m
+                        home["CTUN"].append((t, float(m.Alt)))
+                elif mt == "RFND":
+                    if hasattr(m, "Dist"):
+                        stat = getattr(m, "Stat", _RFND_GOOD)
+                        orient = getattr(m, "Orient", 25)
+                        if stat == _RFND_GOOD and orient == 25:
+                            b.h_range.append((t, float(m.Dist)))
+                    elif hasattr(m, "Dist1") and m.Dist1 > 0:  # older logs: centimetres
+                        b.h_range.append((t, float(m.Dist1) / 100.0))
+                elif mt == "TERR":
+                    if getattr(m, "Status", 2) == 2:
+                        b.h_terrain.append((t, float(m.CHeight)))
+                elif mt == "MODE":
+                    mode_nums.append((t, m.Mode if isinstance(m.Mode, str) else int(m.ModeNum)))
+                elif mt == "MSG":
+                    txt = str(m.Message)
+                    if not firmware and any(k in txt for k in ("Copter", "Plane", "Rover", "Sub")):
+                        firmware = txt
+                    sev = (
+                        "warning" if "failsafe" in txt.lower() or "error" in txt.lower() else "info"
+                    )
+                    b.messages.append((t, sev, txt))
+                    if "failsafe" in txt.lower():
+                        b.failsafes.append((t, "failsafe", txt, "clear" in txt.lower()))
+                elif mt == "EV":
+                    ev = int(m.Id)
+                    if ev in (_EV_ARMED, _EV_DISARMED):
+                        ev_arming.append((t, ev == _EV_ARMED))
+                    elif ev == _EV_LAND_COMPLETE:
+                        b.land.append((t, "touchdown", "LAND_COMPLETE"))
+                    elif ev == _EV_LAND_MAYBE:
+                        b.land.append((t, "maybe_landed", "LAND_COMPLETE_MAYBE"))
+                    elif ev == _EV_NOT_LANDED:
+                        b.land.append((t, "takeoff", "NOT_LANDED"))
+                elif mt == "ARM":
+                    arm_records.append((t, bool(m.ArmState)))
+                elif mt == "STAT" and hasattr(m, "Armed"):
+                    stat_arming.append((t, bool(m.Armed)))
+                elif mt == "ERR":
+                    sub = ERR_SUBSYSTEMS.get(int(m.Subsys), f"SUBSYS_{int(m.Subsys)}")
+                    code = int(m.ECode)
+                    kind = "failsafe" if sub.startswith("FAILSAFE") else "error"
+                    b.failsafes.append(
+                        (
+                            t,
+                            kind,
+                            f"{sub} {'resolved' if code == 0 else f'error {code}'}",
+                            code == 0,
+                        )
+                    )
+                elif mt in ("CAM", "TRIG"):
+                    b.triggers.append(t)
+                elif mt == "RAD":
+                    b.radio.append((t, float(m.RSSI), float(m.RemRSSI), float(m.RxErrors)))
+            except (AttributeError, TypeError, ValueError):
+                malformed[mt] = malformed.get(mt, 0) + 1
     log.counts = counts
+    if malformed:
+        log.problems.append(
+            f"{p.name}: {sum(malformed.values())} record(s) without the fields of their type "
+            f"skipped ({', '.join(sorted(malformed))}; a format definition is corrupt)"
+        )
     said = chatter.getvalue()
     skipped = said.count("Skipped")
     if skipped:

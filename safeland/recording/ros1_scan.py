@@ -130,24 +130,27 @@ class Ros1Scanner:
     def _record(
         self, op: bytes, header: dict[str, bytes], body: memoryview
     ) -> Iterator[tuple[int, int, memoryview]]:
-        if op == bytes([_OP_CONN]):
-            cid = _U32.unpack(header["conn"])[0]
-            topic = header.get("topic", b"").decode("utf-8", "replace")
-            conn = _fields(body)
-            self.connections.setdefault(
-                cid,
-                Ros1Connection(
+        try:
+            if op == bytes([_OP_CONN]):
+                cid = _U32.unpack(header["conn"])[0]
+                topic = header.get("topic", b"").decode("utf-8", "replace")
+                conn = _fields(body)
+                self.connections.setdefault(
                     cid,
-                    topic or conn.get("topic", b"").decode("utf-8", "replace"),
-                    conn.get("type", b"").decode("utf-8", "replace"),
-                    conn.get("message_definition", b"").decode("utf-8", "replace"),
-                ),
-            )
-        elif op == bytes([_OP_MSG]):
-            cid = _U32.unpack(header["conn"])[0]
-            sec, nsec = struct.unpack("<II", header["time"])
-            self.messages += 1
-            yield cid, sec * 1_000_000_000 + nsec, body
+                    Ros1Connection(
+                        cid,
+                        topic or conn.get("topic", b"").decode("utf-8", "replace"),
+                        conn.get("type", b"").decode("utf-8", "replace"),
+                        conn.get("message_definition", b"").decode("utf-8", "replace"),
+                    ),
+                )
+            elif op == bytes([_OP_MSG]):
+                cid = _U32.unpack(header["conn"])[0]
+                sec, nsec = struct.unpack("<II", header["time"])
+                self.messages += 1
+                yield cid, sec * 1_000_000_000 + nsec, body
+        except (KeyError, struct.error) as err:  # a record without its conn / time fields
+            raise _DamagedError from err
 
     def _chunk(
         self, header: dict[str, bytes], body: memoryview, at: int

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from safeland.core.errors import RecordingError
+from safeland.core.errors import RecordingError, one_line
 from safeland.recording.mcap_scan import McapScanner
 from safeland.recording.types import normalize_msgtype, writer_typestore
 
@@ -247,10 +247,18 @@ class Sqlite3Source(Source):
                 db = sqlite3.connect(f"file:{f}?mode=ro", uri=True)
                 rows = db.execute("SELECT id, name, type FROM topics").fetchall()
                 defs = self._definitions(db)
+                topics = {int(i): (str(n), normalize_msgtype(str(t))) for i, n, t in rows}
             except sqlite3.DatabaseError as err:
-                raise RecordingError(f"{f}: not a rosbag2 sqlite3 database ({err})") from err
+                raise RecordingError(
+                    f"{f}: not a rosbag2 sqlite3 database ({one_line(err)})"
+                ) from err
+            except (TypeError, ValueError) as err:  # a damaged row: NULL id, bytes not UTF-8
+                db.close()
+                raise RecordingError(
+                    f"{f}: rosbag2 sqlite3 database with a damaged topics row ({one_line(err)})"
+                ) from err
             self._dbs.append(db)
-            self._topics.append({int(i): (str(n), normalize_msgtype(str(t))) for i, n, t in rows})
+            self._topics.append(topics)
             for _, (n, t) in self._topics[-1].items():
                 self.types.setdefault(n, t)
             if defs:
@@ -282,7 +290,15 @@ class Sqlite3Source(Source):
     def scan(self, want: Want) -> Iterator[RawMessage]:
         self.counts = Counter()
         for db, topics in zip(self._dbs, self._topics):
-            for tid, n in db.execute("SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id"):
+            try:
+                per_topic = db.execute(
+                    "SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id"
+                ).fetchall()
+            except sqlite3.DatabaseError as err:  # a damaged page: read what the query reaches
+                self.truncated = True
+                self.problems.append(f"{self.name}: message count failed ({err})")
+                per_topic = []
+            for tid, n in per_topic:
                 if tid in topics:
                     self.counts[topics[tid][0]] += int(n)
             ids = [tid for tid, (n, t) in topics.items() if want(n, t)]
@@ -413,7 +429,7 @@ class Ros1Source(Source):
             self._reader = AnyReader([path])
             self._reader.open()
         except Exception as err:  # AnyReaderError and friends: one line
-            raise RecordingError(f"{path}: cannot read ROS 1 bag ({err})") from err
+            raise RecordingError(f"{path}: cannot read ROS 1 bag ({one_line(err)})") from err
         from safeland.recording.mcap_scan import max_chunk_bytes
         from safeland.recording.ros1_scan import cap_rosbags_chunks
 

@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from safeland.core.errors import RecordingError
+from safeland.core.errors import RecordingError, one_line
 from safeland.recording.autopilot_log import SEVERITY_NAMES, AutopilotLog, LogBuilder
 from safeland.recording.ned import quat_enu_flu_from_euler_ned, quat_enu_flu_from_ned_frd
 
@@ -146,7 +146,7 @@ def read_tlog(path: str | Path) -> AutopilotLog:
     try:
         conn = open_tlog(p)
     except Exception as err:
-        raise RecordingError(f"{p}: MAVLink tlog unreadable ({err})") from err
+        raise RecordingError(f"{p}: MAVLink tlog unreadable ({one_line(err)})") from err
     b = LogBuilder(p, "tlog", "MAVLink telemetry log")
     log = b.log
     stamps: list[float] = []

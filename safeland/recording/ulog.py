@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from safeland.core.errors import RecordingError
+from safeland.core.errors import RecordingError, one_line
 from safeland.recording.autopilot_log import SEVERITY_NAMES, AutopilotLog, LogBuilder
 from safeland.recording.ned import enu_from_ned, quat_enu_flu_from_ned_frd
 
@@ -78,23 +78,63 @@ def _severity(level: int) -> str:
     return SEVERITY_NAMES[min(max(lvl, 0), 7)]
 
 
+class _ReadBudgetError(Exception):
+    """The parser read far more bytes than the file holds (it went back over the same bytes)."""
+
+
+class _BoundedFile(io.FileIO):
+    """A file that refuses to hand out more than `budget` bytes in all.
+
+    pyulog seeks back over a record it finds corrupt; on a record whose stated size runs past
+    the end of a cut file it seeks back further than it read and loops forever on the same
+    bytes. A parse reads each byte a few times at most, so a budget of several times the file
+    size bounds it without refusing a good log.
+    """
+
+    def __init__(self, path: Path, budget: int) -> None:
+        super().__init__(path, "rb")
+        self.left = budget
+
+    def read(self, size: int | None = -1, /) -> bytes:
+        data = super().read(size)
+        self.left -= len(data) + 1  # + 1: an empty read at the end counts too
+        if self.left < 0:
+            raise _ReadBudgetError("the parser looped over the same bytes")
+        return data
+
+
 def read_ulog(path: str | Path) -> AutopilotLog:
     """Read a ULog with pyulog.
 
     Raises:
-        RecordingError: pyulog cannot read even the header (one line).
+        RecordingError: pyulog cannot read even the header, or loops on a corrupt record
+            (one line).
     """
     from pyulog import ULog
 
     p = Path(path)
     chatter = io.StringIO()
     try:
-        with contextlib.redirect_stdout(chatter):
-            u = ULog(str(p))
+        size = p.stat().st_size
+        with contextlib.redirect_stdout(chatter), _BoundedFile(p, 8 * size + (1 << 20)) as f:
+            u = ULog(f)
+    except _ReadBudgetError as err:
+        raise RecordingError(f"{p}: PX4 ULog unreadable ({err}); a record is corrupt") from err
     except Exception as err:  # ULogException, struct errors on a cut header
         raise RecordingError(
-            f"{p}: PX4 ULog unreadable ({err}); the header is cut or corrupt"
+            f"{p}: PX4 ULog unreadable ({one_line(err)}); the header is cut or corrupt"
         ) from err
+    try:
+        return _extract(u, p, chatter.getvalue())
+    except KeyError as err:  # a corrupt format definition renamed a field the topic needs
+        raise RecordingError(
+            f"{p}: PX4 ULog unreadable (a topic lacks its field {one_line(err)}); "
+            "a format definition is corrupt"
+        ) from err
+
+
+def _extract(u: Any, p: Path, chatter: str) -> AutopilotLog:
+    """Modes, arming, poses, heights, land detection, messages of a parsed ULog."""
     b = LogBuilder(p, "ulog", "PX4 ULog")
     log = b.log
     log.autopilot = "px4"
@@ -107,7 +147,7 @@ def read_ulog(path: str | Path) -> AutopilotLog:
             b.all_t.append(tsf[ts > 0])
             key = d.name if d.multi_id == 0 else f"{d.name}[{d.multi_id}]"
             log.counts[key] = int(len(ts))
-    if getattr(u, "file_corruption", False) or "corrupt" in chatter.getvalue().lower():
+    if getattr(u, "file_corruption", False) or "corrupt" in chatter.lower():
         log.problems.append(f"{p.name}: corruption found by pyulog; the readable parts are kept")
     if not log.counts:
         log.problems.append(f"{p.name}: ULog without data records (header and definitions only)")
