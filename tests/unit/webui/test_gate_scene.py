@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 import numpy as np
 import pytest
 
@@ -10,7 +13,19 @@ from safeland.core.errors import ConfigError
 from safeland.core.mapping import known_bounds
 from webui.app import check_bind_host, is_loopback
 from webui.gate import OperatorGate, check_pin_strength, generate_pin, pin_entropy_bits
+from webui.network import NetworkPolicy, default_policy, set_default_policy
 from webui.scene import grid_segments, map_rgba, ring_segments
+
+
+@contextmanager
+def _behind_proxy() -> Iterator[None]:
+    """The page behind the TLS proxy (--behind-proxy), as the CLI sets it."""
+    before = default_policy()
+    set_default_policy(NetworkPolicy(behind_proxy=True))
+    try:
+        yield
+    finally:
+        set_default_policy(before)
 
 
 class _Clock:
@@ -90,7 +105,8 @@ def test_pin_strength_beyond_loopback() -> None:
     assert 39.8 < pin_entropy_bits("821533907741") < 40  # 12 digits: just short
     with pytest.raises(ConfigError, match="40 bits"):
         check_bind_host("0.0.0.0", "1")  # the issue: a PIN of 1 was accepted for 0.0.0.0
-    check_bind_host("0.0.0.0", "correct horse battery")
+    with _behind_proxy():
+        check_bind_host("0.0.0.0", "correct horse battery")
     check_bind_host("127.0.0.1", "1")  # loopback: any PIN
 
 
@@ -119,7 +135,10 @@ def test_non_loopback_host_needs_a_pin(host: str) -> None:
         check_bind_host(host, "")
     with pytest.raises(ConfigError, match="40 bits"):  # was accepted: a PIN must be strong here
         check_bind_host(host, "1234")
-    check_bind_host(host, "8215-3390-7741")
+    with pytest.raises(ConfigError, match="behind-proxy"):  # a strong PIN, but in clear text
+        check_bind_host(host, "8215-3390-7741")
+    with _behind_proxy():
+        check_bind_host(host, "8215-3390-7741")
 
 
 def test_map_rgba_exact_class_colours_north_up() -> None:
