@@ -1,5 +1,5 @@
 """Every reader on seeded mutations of real files: read or refused in one line, no hang, bounded
-memory. `SAFELAND_FUZZ_CASES=10000` runs the long campaign (README: Security, fuzzing)."""
+memory. `SAFELAND_FUZZ_CASES=10000` runs the long campaign (README: Damaged files)."""
 
 from __future__ import annotations
 
