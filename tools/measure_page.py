@@ -246,7 +246,7 @@ def _measure_pages(
         page.wait_for_selector("#sl-stamp", state="attached", timeout=180_000)
         # the page's own decision about the 3D view (read from its WebGL renderer)
         page.wait_for_function("() => !!document.documentElement.dataset.slView", timeout=180_000)
-        if hide_3d:  # diagnosis: the same page without drawing the 3D view
+        if hide_3d:  # diagnosis: the canvas hidden, the 3D view still drawn into it
             page.add_style_tag(content="canvas { display: none !important; }")
         page.evaluate(_OBSERVER_JS)
         pages.append(page)
@@ -457,7 +457,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--hide-3d",
         action="store_true",
-        help="diagnosis: hide the 3D canvas (the browser stops drawing it; updates still apply)",
+        help="diagnosis: hide only the canvas element (three.js still draws into it; --view 2d "
+        "is the page's own 3D-off, which stops the drawing)",
     )
     ap.add_argument(
         "--view",

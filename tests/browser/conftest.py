@@ -78,6 +78,19 @@ def open_page(page: Any, url: str) -> None:
     )
 
 
+def open_page_3d(page: Any, url: str) -> None:
+    """`open_page` with the 3D view forced on (`?view=3d`; software WebGL starts without it),
+    waiting until the page has turned it on and the 3D canvas is in the window."""
+    open_page(page, url + "?view=3d")
+    page.wait_for_function(
+        "() => { if (document.documentElement.dataset.slView !== '3d') return false;"
+        " const c = document.querySelector('canvas[data-engine]');"
+        " const r = c && c.getBoundingClientRect();"
+        " return !!r && r.left >= 0 && r.width > 100 && r.height > 100; }",
+        timeout=45_000,
+    )
+
+
 def phase(page: Any) -> str:
     """The phase the page shows."""
     return str(page.locator("#sl-phase").first.get_attribute("data-phase") or "")
@@ -94,10 +107,10 @@ def wait_until(cond: Callable[[], bool], timeout_s: float, what: str) -> None:
 
 
 def canvas_pixels(page: Any) -> np.ndarray:
-    """Screenshot of the 3D canvas as an (H, W, 3) uint8 array."""
+    """Screenshot of the 3D canvas (three.js marks it data-engine) as an (H, W, 3) uint8 array."""
     import cv2
 
-    png = page.locator("canvas").first.screenshot()
+    png = page.locator("canvas[data-engine]").first.screenshot()
     img = cv2.imdecode(np.frombuffer(png, dtype=np.uint8), cv2.IMREAD_COLOR)
     return np.asarray(img[:, :, ::-1])
 

@@ -20,6 +20,7 @@ from tests.browser.conftest import (
     class_colour_pixels,
     forge,
     open_page,
+    open_page_3d,
     phase,
     wait_until,
 )
@@ -99,9 +100,17 @@ def unlock(page: Any, demo: DemoApp, pin: str = PIN) -> None:
     button(page, "Abort").wait_for(timeout=30_000)
 
 
+def flying(page: Any) -> None:
+    """Wait for a phase an operator command still changes; a flight that landed while the page
+    came up (a loaded machine) is restarted with New landing (the page is unlocked)."""
+    if phase(page) in ("LANDING", "LANDED"):
+        button(page, "New landing").click()
+    wait_until(lambda: phase(page) in FLYING, 60, "a flying phase")
+
+
 def test_demo_page_draws_and_phase_changes(demo: DemoApp, new_page: Any) -> None:
     page = new_page()
-    open_page(page, demo.station.url + "?view=3d")  # software WebGL here: 3D is off by default
+    open_page_3d(page, demo.station.url)  # software WebGL here: 3D is off by default
     first = phase(page)
     seen = {first}
     wait_until(lambda: bool(seen.add(phase(page))) or len(seen) >= 2, 40, "a phase change")
@@ -135,7 +144,7 @@ def test_unlock_abort_recorded(demo: DemoApp, new_page: Any) -> None:
     )
     assert button(page, "Abort").count() == 0
     unlock(page, demo)
-    wait_until(lambda: phase(page) in FLYING, 20, "a flying phase")
+    flying(page)
     button(page, "Abort").click()
     t_end = time.monotonic() + 30
     while time.monotonic() < t_end and phase(page) not in ABORT_PHASES:
@@ -159,22 +168,24 @@ def test_unlock_abort_recorded(demo: DemoApp, new_page: Any) -> None:
 
 def test_click_map_selects_spot(demo: DemoApp, new_page: Any) -> None:
     page = new_page()
-    open_page(page, demo.station.url + "?view=3d")  # the pick is a click in the 3D view
+    open_page_3d(page, demo.station.url)  # the pick is a click in the 3D view
     unlock(page, demo)
+    flying(page)
     button(page, "Pick spot on map").click()
     button(page, "Click the map…").wait_for(timeout=10_000)
-    box = page.locator("canvas").first.bounding_box()
+    box = page.locator("canvas[data-engine]").first.bounding_box()
     assert box is not None
     # the initial view looks at the start area; the lower middle of the canvas is ground
     page.mouse.click(box["x"] + box["width"] * 0.4, box["y"] + box["height"] * 0.65)
-    wait_until(
-        lambda: any(
-            line.kind == "operator" and line.data.get("command") == "SelectSpot"
-            for line in demo.session.operator_log
-        ),
-        10,
-        "the SelectSpot command",
-    )
+    t_end = time.monotonic() + 10
+    while not any(
+        line.kind == "operator" and line.data.get("command") == "SelectSpot"
+        for line in demo.session.operator_log
+    ):
+        if time.monotonic() > t_end:
+            ops = [f"{line.kind}: {line.text}" for line in demo.session.operator_log[-4:]]
+            pytest.fail(f"no SelectSpot command (phase {phase(page)}); operator log: {ops}")
+        time.sleep(0.1)
 
     # the tree answers the override: accepted or rejected with a reason
     def answered() -> bool:
