@@ -49,6 +49,10 @@ def _write(path: Path, text: str) -> None:
         raise SafelandError(f"{path}: cannot write ({err.strerror or err})") from err
 
 
+#: suffixes of a single flight's file: a folder named so is not a fleet folder
+_FLIGHT_SUFFIXES = frozenset({".mcap", ".bag", ".db3", ".ulg", ".bin", ".tlog"})
+
+
 def _is_results(path: Path) -> bool:
     if path.is_dir():
         return False
@@ -89,7 +93,9 @@ def run(args: argparse.Namespace) -> int:
     if src.is_dir():
         from safeland.analysis.library import is_rosbag2_dir
 
-        if not is_rosbag2_dir(src):  # a folder of flights: the fleet report
+        # a folder of flights gets the fleet report; one named like a flight file (x.mcap) is
+        # a flight given wrongly, refused by the readers below in one line
+        if not is_rosbag2_dir(src) and src.suffix.lower() not in _FLIGHT_SUFFIXES:
             return _run_fleet(src, out, args)
     from safeland.recording.sniff import sniff
 
