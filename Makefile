@@ -20,12 +20,13 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# headless Chromium for the browser tests (Debian package; Playwright cannot fetch its own here)
+# headless Chromium for the browser tests, nginx + openssl for the TLS-proxy test (Debian
+# packages; Playwright cannot fetch its own browser here)
 browser:
-	@command -v chromium >/dev/null 2>&1 || { \
+	@{ command -v chromium && command -v nginx && command -v openssl; } >/dev/null 2>&1 || { \
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
-	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
-	  else echo "chromium missing: apt-get install -y chromium (browser tests will fail)"; fi; }
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium nginx openssl >/dev/null; \
+	  else echo "missing: apt-get install -y chromium nginx openssl (browser / proxy tests will fail or skip)"; fi; }
 
 demo: $(STAMP)
 	$(VENV)/bin/safeland demo $(ARGS)
