@@ -12,8 +12,9 @@ from typing import Any
 
 import pytest
 
-from tests.browser.conftest import PIN, open_page, phase, wait_until
+from tests.browser.conftest import PIN, class_colour_pixels, open_page, phase, wait_until
 from tests.integration.mavlink.support import SAFELAND, Procs, free_udp_port
+from webui.map_panel import MAP_ANCHOR_ID
 
 pytestmark = pytest.mark.browser
 
@@ -81,11 +82,24 @@ def live(tmp_path: Path) -> Iterator[tuple[str, Procs]]:
         procs.stop_all()
 
 
+def map_colour_pixels(page: Any) -> int:
+    """Pixels of the 2D operator map image in the page within a class colour."""
+    import cv2
+    import numpy as np
+
+    png = page.locator(f"div:has(> #{MAP_ANCHOR_ID}) + div img").first.screenshot()
+    img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+    return class_colour_pixels(np.asarray(img[:, :, ::-1]))
+
+
 def test_live_page_operator_pause(live: tuple[str, Procs], new_page: Any, tmp_path: Path) -> None:
     url, procs = live
     page = new_page()
     open_page(page, url)
     wait_until(lambda: phase(page) not in ("", "FAILSAFE_HOLD"), 60, "a flying phase")
+    # the 2D operator map is there (software WebGL: no 3D view), streaming in class colours
+    wait_until(lambda: map_colour_pixels(page) > 1000, 60, "the 2D map in class colours")
+    assert page.evaluate("() => document.documentElement.dataset.slView") == "2d"
     page.locator(
         "xpath=//p[normalize-space()='Operator PIN']"
         "/ancestor::div[contains(@class,'mantine-Flex-root')][1]//input"
