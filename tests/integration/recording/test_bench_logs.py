@@ -1,4 +1,4 @@
-"""`safeland bench logs`: the synthetic 20-minute tlog it writes reads back as the flight it wrote."""
+"""`safeland bench logs`: the synthetic tlog it writes reads back as the flight it wrote."""
 
 from __future__ import annotations
 
