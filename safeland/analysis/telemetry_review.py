@@ -306,6 +306,19 @@ def _mode_bands(r: TelemetryReview) -> tuple[list[svg.Band], list[tuple[str, str
 def telemetry_report_html(r: TelemetryReview, log: AutopilotLog) -> str:
     """The review page: cards, plots (height with mode bands, speeds, track), tables."""
     name = log.path.name
+    bands, legend = _mode_bands(r)
+    markers = [svg.Marker(td["t_s"], "#cf222e", "touchdown") for td in r.touchdowns]
+    markers += [svg.Marker(f["t_s"], "#fb8500", f["kind"], dash=True) for f in r.failsafes[:20]]
+    x_range = (0.0, max(r.duration_s, 1e-3))
+    parts = _review_head(r, name)
+    parts += _height_section(r, log, bands, markers, legend, x_range)
+    parts += _motion_section(r, log, bands, markers, legend, x_range)
+    parts += _review_tables(r)
+    return page(f"Telemetry review: {name}", "".join(parts))
+
+
+def _review_head(r: TelemetryReview, name: str) -> list[str]:
+    """Title, the no-flight warning, the cards and the reader's problems."""
     parts = [
         f"<h1>Telemetry review: {escape(name)}</h1>",
         f"<div class='sub'>{escape(r.format_name)} &middot; "
@@ -314,7 +327,6 @@ def telemetry_report_html(r: TelemetryReview, log: AutopilotLog) -> str:
     ]
     if not r.flight:
         parts.append(f"<p class='warn'><b>No flight</b>: {escape(r.no_flight_reason)}.</p>")
-    not_agl = r.height_source == HEIGHT_HOME
     cards = [
         ("duration", f"{r.duration_s:.1f} s"),
         ("flight", "yes" if r.flight else "no flight"),
@@ -336,10 +348,20 @@ def telemetry_report_html(r: TelemetryReview, log: AutopilotLog) -> str:
     )
     for p in r.problems:
         parts.append(f"<p class='note warn'>{escape(p)}</p>")
-    bands, legend = _mode_bands(r)
-    markers = [svg.Marker(td["t_s"], "#cf222e", "touchdown") for td in r.touchdowns]
-    markers += [svg.Marker(f["t_s"], "#fb8500", f["kind"], dash=True) for f in r.failsafes[:20]]
-    x_range = (0.0, max(r.duration_s, 1e-3))
+    return parts
+
+
+def _height_section(
+    r: TelemetryReview,
+    log: AutopilotLog,
+    bands: list[svg.Band],
+    markers: list[svg.Marker],
+    legend: list[tuple[str, str]],
+    x_range: tuple[float, float],
+) -> list[str]:
+    """Height over time with the modes as bands, touchdowns and failsafes as markers."""
+    not_agl = r.height_source == HEIGHT_HOME
+    parts: list[str] = []
     parts.append("<h2>Height, modes and events</h2>")
     if log.height_t_s.size:
         ylab = "height above home (m), not AGL" if not_agl else "height above ground (m)"
@@ -374,6 +396,19 @@ def telemetry_report_html(r: TelemetryReview, log: AutopilotLog) -> str:
             )
     else:
         parts.append("<p class='note warn'>no height in this log</p>")
+    return parts
+
+
+def _motion_section(
+    r: TelemetryReview,
+    log: AutopilotLog,
+    bands: list[svg.Band],
+    markers: list[svg.Marker],
+    legend: list[tuple[str, str]],
+    x_range: tuple[float, float],
+) -> list[str]:
+    """Vertical and horizontal speed, and the track coloured by mode."""
+    parts: list[str] = []
     if log.has_position:
         t = log.pose_t_s.tolist()
         vz = log.vel_mps[:, 2]
@@ -431,6 +466,13 @@ def telemetry_report_html(r: TelemetryReview, log: AutopilotLog) -> str:
         )
     else:
         parts.append("<p class='note warn'>no position in this log: no track or speeds</p>")
+
+    return parts
+
+
+def _review_tables(r: TelemetryReview) -> list[str]:
+    """Modes, arming, touchdowns, descents, link gaps, failsafes and messages as tables."""
+    parts: list[str] = []
 
     def sect(title: str, headers: list[str], rows: list[list[Any]], limit: int = 200) -> None:
         parts.append(f"<h2>{escape(title)}</h2>")
@@ -490,4 +532,4 @@ def telemetry_report_html(r: TelemetryReview, log: AutopilotLog) -> str:
         [[fmt(m["t_s"]), m["severity"], m["text"]] for m in r.messages],
         limit=300,
     )
-    return page(f"Telemetry review: {name}", "".join(parts))
+    return parts
