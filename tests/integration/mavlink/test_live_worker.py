@@ -140,9 +140,10 @@ def _commands(loop: LiveLoop) -> list[dict[str, Any]]:
 
 
 def test_newest_frame_only_with_the_pose_of_its_arrival(tmp_path: Path) -> None:
-    # a 4 fps camera and a segmentation slower than its period: when the worker is free again,
-    # the newest frame has waited up to 250 ms, while the vehicle searched on at 3 m/s
-    model = GatedModel(delay_s=0.2)
+    # a 4 fps camera and a segmentation slower than its period (350 ms against 250 ms, so
+    # frames are dropped however fast the machine): when the worker is free again, the newest
+    # frame has waited up to 250 ms, while the vehicle searched on at 3 m/s
+    model = GatedModel(delay_s=0.35)
     fl = Flight(_video(tmp_path / "cam.mp4", fps=4.0, seconds=40), model)
     try:
         assert wait_for(lambda: len(model.seen) >= 30, 40.0), len(model.seen)
@@ -157,8 +158,8 @@ def test_newest_frame_only_with_the_pose_of_its_arrival(tmp_path: Path) -> None:
     assert stats.frames_dropped > 0
     assert stats.frames + stats.frames_dropped >= fl.camera.frames - 3
     assert stats.frame_age_ms_p50 < 1000.0, stats
-    assert stats.segment_ms_p50 >= 200.0
-    # the CPU figure leaves out the waiting (here the 200 ms sleep): what the model itself costs
+    assert stats.segment_ms_p50 >= 350.0
+    # the CPU figure leaves out the waiting (here the 350 ms sleep): what the model itself costs
     assert stats.segment_cpu_ms_p50 < stats.segment_ms_p50 - 150.0, stats
     assert 0.0 < stats.cpu_cores < 16.0, stats
     errs, at_pickup = [], []
