@@ -280,6 +280,15 @@ def run_case(fmt: str, path: Path, limit_s: float) -> tuple[str, str, float]:
 
 
 def _rss_mib() -> float:
+    """Peak RSS of this worker since exec (VmHWM; ru_maxrss would also keep the RSS of the
+    test process it was forked from)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 

@@ -25,12 +25,15 @@ from tests.integration.security.bombs import (
 
 REPO = Path(__file__).resolve().parents[3]
 ROS1_BAG = REPO.parent / "shared" / "data" / "recordings" / "ros1" / "example.bag"
-#: runs a command and prints its peak RSS (KiB) as the last stderr line
+#: runs a command and prints its peak RSS (KiB) as the last stderr line: VmHWM, the high-water
+#: mark of this process's own memory since exec (ru_maxrss also keeps the RSS of the parent it
+#: was forked from: a test suite of 1.2 GB made every child "peak" at 1.2 GB)
 _RSS = (
-    "import resource, sys\n"
+    "import sys\n"
     "from safeland.cli.main import main\n"
     "rc = main(sys.argv[1:])\n"
-    "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr)\n"
+    "hwm = [ln.split()[1] for ln in open('/proc/self/status') if ln.startswith('VmHWM:')]\n"
+    "print(hwm[0], file=sys.stderr)\n"
     "sys.exit(rc)\n"
 )
 
