@@ -260,13 +260,20 @@ class _ClientControls:
     def _build_unlocked(self) -> None:
         self._clear()
         gui = self.client.gui
+        # the buttons are created hidden and shown only once their callbacks are in place: a
+        # click in between (an operator, or a test, pressing Abort as soon as it appears)
+        # would otherwise reach a button with no callback yet and be lost
         with self.station.gui_lock, self.station.operator_folder:
             self.status = gui.add_markdown(f"Unlocked (client {self.client_id}).")
-            abort = gui.add_button("Abort", color="red", icon=viser.Icon.ARROW_BIG_UP_LINES)
-            pause = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE)
-            resume = gui.add_button("Resume", icon=viser.Icon.PLAYER_PLAY)
-            self.pick_button = gui.add_button("Pick spot on map", icon=viser.Icon.POINTER)
-            clear = gui.add_button("Clear override", icon=viser.Icon.X)
+            abort = gui.add_button(
+                "Abort", color="red", icon=viser.Icon.ARROW_BIG_UP_LINES, visible=False
+            )
+            pause = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE, visible=False)
+            resume = gui.add_button("Resume", icon=viser.Icon.PLAYER_PLAY, visible=False)
+            self.pick_button = gui.add_button(
+                "Pick spot on map", icon=viser.Icon.POINTER, visible=False
+            )
+            clear = gui.add_button("Clear override", icon=viser.Icon.X, visible=False)
             self.handles += [self.status, abort, pause, resume, self.pick_button, clear]
 
         def send(make: Callable[[int], Any]) -> Callable[[viser.GuiEvent], None]:
@@ -290,6 +297,10 @@ class _ClientControls:
                 return
             self.pick_armed = not self.pick_armed
             self.pick_button.label = "Click the map…" if self.pick_armed else "Pick spot on map"
+
+        with self.station.gui_lock:
+            for b in (abort, pause, resume, self.pick_button, clear):
+                b.visible = True
 
 
 class GroundStation:

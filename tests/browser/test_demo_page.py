@@ -143,6 +143,9 @@ def test_unlock_abort_recorded(demo: DemoApp, new_page: Any) -> None:
         "the wrong PIN to be logged",
     )
     assert button(page, "Abort").count() == 0
+    # the wrong PIN made this address wait (the gate's back-off, 1 s after a first failure):
+    # an attempt before that is refused, as it would be for an attacker
+    time.sleep(demo.station.gate.base_backoff_s + 0.3)
     unlock(page, demo)
     flying(page)
     button(page, "Abort").click()
