@@ -176,6 +176,17 @@ CAMERA_MESSAGE = {
 }
 
 
+def map_colour_pixels(page: Any) -> int:
+    """Pixels of the page's 2D operator map image within a class colour."""
+    import cv2
+
+    from webui.map_panel import MAP_ANCHOR_ID
+
+    png = page.locator(f"div:has(> #{MAP_ANCHOR_ID}) + div img").first.screenshot()
+    img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+    return class_colour_pixels(np.asarray(img[:, :, ::-1]))
+
+
 def forge(page: Any, version: str, messages: list[dict[str, Any]]) -> bool:
     """Open a second websocket from the page and send raw viser messages; True once sent."""
     js = (

@@ -12,9 +12,8 @@ from typing import Any
 
 import pytest
 
-from tests.browser.conftest import PIN, class_colour_pixels, open_page, phase, wait_until
+from tests.browser.conftest import PIN, map_colour_pixels, open_page, phase, wait_until
 from tests.integration.mavlink.support import SAFELAND, Procs, free_udp_port
-from webui.map_panel import MAP_ANCHOR_ID
 
 pytestmark = pytest.mark.browser
 
@@ -80,16 +79,6 @@ def live(tmp_path: Path) -> Iterator[tuple[str, Procs]]:
         yield url, procs
     finally:
         procs.stop_all()
-
-
-def map_colour_pixels(page: Any) -> int:
-    """Pixels of the 2D operator map image in the page within a class colour."""
-    import cv2
-    import numpy as np
-
-    png = page.locator(f"div:has(> #{MAP_ANCHOR_ID}) + div img").first.screenshot()
-    img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
-    return class_colour_pixels(np.asarray(img[:, :, ::-1]))
 
 
 def test_live_page_operator_pause(live: tuple[str, Procs], new_page: Any, tmp_path: Path) -> None:

@@ -12,7 +12,7 @@ from typing import Any
 
 import pytest
 
-from tests.browser.conftest import class_colour_pixels, open_page, phase, wait_until
+from tests.browser.conftest import map_colour_pixels, open_page, phase, wait_until
 from tests.conftest import need
 from tests.integration.mavlink.support import SAFELAND, Procs
 from tests.integration.security.test_nginx_proxy import certificate, nginx  # noqa: F401
@@ -37,15 +37,6 @@ def proxied_demo(tmp_path: Path, nginx: tuple[int, int]) -> Iterator[tuple[str, 
         yield f"https://localhost:{tls_port}/", procs
     finally:
         procs.stop_all()
-
-
-def _map_colour_pixels(page: Any) -> int:
-    import cv2
-    import numpy as np
-
-    png = page.locator(f"div:has(> #{MAP_ANCHOR_ID}) + div img").first.screenshot()
-    img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
-    return class_colour_pixels(np.asarray(img[:, :, ::-1]))
 
 
 def _has_map(page: Any) -> bool:
@@ -90,7 +81,7 @@ def test_demo_page_through_the_tls_proxy(
         # a flight that landed while the page came up through the proxy is restarted
         if phase(page) in ("LANDING", "LANDED"):
             page.locator("button:has-text('New landing')").click(timeout=60_000)
-        wait_until(lambda: _has_map(page) and _map_colour_pixels(page) > 1000, 60, "the map")
+        wait_until(lambda: _has_map(page) and map_colour_pixels(page) > 1000, 60, "the map")
         assert PIN not in procs.procs[0].output(), "a PIN given by the operator is never printed"
     finally:
         ctx.close()
