@@ -507,12 +507,15 @@ class Session:
     def _run(self) -> None:
         next_t = time.monotonic()
         while not self._stop.is_set():
+            handled = False
             while True:
                 try:
                     req = self.commands.get_nowait()
                 except queue.Empty:
                     break
                 self._handle(req)
+                handled = True
+            seq = self._seq
             loop = self._loop
             if loop is not None and not loop.done and self._error is None:
                 self._pace_camera(loop)
@@ -529,6 +532,8 @@ class Session:
                         self.step_times.append(time.monotonic())
                         self._record_tick(tick)
                         self._publish(tick, loop)
+            if handled and self._seq == seq:
+                self._publish_log()
             if not self.paced:
                 if loop is None or loop.done or self._error is not None:
                     self._stop.wait(self.period_s)  # nothing to step: do not spin
@@ -539,6 +544,17 @@ class Session:
                 next_t = time.monotonic()
                 delay = 0.0
             self._stop.wait(max(0.0, delay))
+
+    def _publish_log(self) -> None:
+        """The latest snapshot again with the current log: lines logged while no frame comes to
+        carry them (the flight over, a silent live camera), an alert among them, still reach
+        every viewer's event log."""
+        with self._cond:
+            if self._latest is None:
+                return
+            self._seq += 1
+            self._latest = replace(self._latest, seq=self._seq, log=tuple(self._log))
+            self._cond.notify_all()
 
     def _pace_camera(self, loop: Loop) -> None:
         """Switch the simulator's RGB render for the next frame (see `camera_every`)."""
