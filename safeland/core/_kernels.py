@@ -406,31 +406,51 @@ def block_fractions(ids, factor, dynamic_priority, out):
     Ids >= C (unlabelled) count for nothing. `dynamic_priority` lists dynamic classes, most
     important first; a block holding any pixel of one of them becomes that class with
     probability 1 (empty list: plain fractions).
+
+    Most blocks of a rendered frame hold one class, so those skip the histogram; and `out` is
+    zeroed once, so a block writes only its non-zero fractions (half the time of writing all 20).
     """
-    C = out.shape[0]
     h = out.shape[1]
     w = out.shape[2]
-    cnt = np.zeros(256, dtype=np.int32)
-    inv = np.float32(1.0 / (factor * factor))
+    out[:] = 0.0
     for r in range(h):
+        y0 = r * factor
         for c in range(w):
-            for k in range(C):
-                cnt[k] = 0
-            for y in range(r * factor, (r + 1) * factor):
-                for x in range(c * factor, (c + 1) * factor):
-                    cnt[ids[y, x]] += 1
-            winner = -1
-            for i in range(dynamic_priority.shape[0]):
-                if cnt[dynamic_priority[i]] > 0:
-                    winner = dynamic_priority[i]
-                    break
-            if winner >= 0:
-                for k in range(C):
-                    out[k, r, c] = 0.0
-                out[winner, r, c] = 1.0
+            x0 = c * factor
+            v0 = ids[y0, x0]
+            if _block_uniform(ids, y0, x0, factor, v0):
+                # one class (dynamic or not) fills the block: fraction 1 (no class: all 0)
+                if v0 < out.shape[0]:
+                    out[v0, r, c] = 1.0
             else:
-                for k in range(C):
-                    out[k, r, c] = cnt[k] * inv
+                _mixed_block(ids, y0, x0, factor, dynamic_priority, out, r, c)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _block_uniform(ids, y0, x0, factor, v0):
+    for y in range(y0, y0 + factor):
+        for x in range(x0, x0 + factor):
+            if ids[y, x] != v0:
+                return False
+    return True
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _mixed_block(ids, y0, x0, factor, dynamic_priority, out, r, c):
+    """One block of several ids into `out[:, r, c]` (zeroed): the dynamic winner, or fractions."""
+    C = out.shape[0]
+    cnt = np.zeros(256, dtype=np.int32)
+    for y in range(y0, y0 + factor):
+        for x in range(x0, x0 + factor):
+            cnt[ids[y, x]] += 1
+    for i in range(dynamic_priority.shape[0]):
+        if cnt[dynamic_priority[i]] > 0:
+            out[dynamic_priority[i], r, c] = 1.0
+            return
+    inv = np.float32(1.0 / (factor * factor))
+    for k in range(C):
+        if cnt[k] > 0:
+            out[k, r, c] = cnt[k] * inv
 
 
 @njit(cache=True, nogil=True)

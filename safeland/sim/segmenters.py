@@ -19,6 +19,7 @@ from safeland.core.config import SimConfig
 from safeland.core.errors import SegmentationError
 from safeland.core.segmenter import Segmentation
 from safeland.segmentation.truth import one_hot_downsample
+from safeland.sim import _noise_kernels
 
 if TYPE_CHECKING:
     from safeland.core.pipeline import Frame
@@ -132,7 +133,8 @@ class NoisySegmenter:
         frac = block_fractions(frame.truth_classes, self.downsample, conservative_dynamic=False)
         C, h, w = frac.shape
         person = frac[Cls.PERSON] > 0
-        labels = frac.argmax(axis=0)
+        labels = np.empty((h, w), dtype=np.intp)
+        _noise_kernels.argmax_chw(frac, labels)  # frac.argmax(axis=0), 2.5x faster
         if person.any():
             # the scene under each person: the most common other class around it
             others = np.ascontiguousarray(frac.transpose(1, 2, 0))
@@ -147,7 +149,7 @@ class NoisySegmenter:
             m = (yy - cy) ** 2 + (xx - cx) ** 2 <= r * r
             labels = np.where(m, self._partner[labels], labels)
         # soft scores: the winner gets `peak`, most of the rest its partner, a floor the others
-        probs = T[labels]  # (h, w, C)
+        probs: np.ndarray = T[labels]  # (h, w, C) float32
         if cfg.noise_blur_px > 0:  # blurred class boundaries (rows still sum to 1)
             probs = cv2.GaussianBlur(probs, (0, 0), cfg.noise_blur_px)
         # people: detected with the peak score unless missed in this frame
@@ -163,5 +165,6 @@ class NoisySegmenter:
             by, bx = int(rng.integers(0, h)), int(rng.integers(0, w))
             sz = int(rng.integers(1, 3))
             probs[by : by + sz, bx : bx + sz] = P
-        out = np.ascontiguousarray(probs.transpose(2, 0, 1))
+        out = np.empty((C, h, w), dtype=np.float32)
+        _noise_kernels.hwc_to_chw(probs, out)  # np.ascontiguousarray(transpose), 3x faster
         return Segmentation(out, frame.camera.resized(w, h))
