@@ -80,12 +80,15 @@ def test_refused_recording_leaves_no_open_file(recordings_dir: Path) -> None:
     import gc
     import warnings
 
+    bag = recordings_dir / "ros1" / "example.bag"
+    gc.collect()  # what earlier tests left for the collector is not this test's leak
     with warnings.catch_warnings(record=True) as seen:
         warnings.simplefilter("always", ResourceWarning)
         with pytest.raises(RecordingError, match="no camera topic"):
-            open_flight(recordings_dir / "ros1" / "example.bag")
+            open_flight(bag)
         gc.collect()
-    assert not [w for w in seen if issubclass(w.category, ResourceWarning)]
+    leaks = [str(w.message) for w in seen if issubclass(w.category, ResourceWarning)]
+    assert not [m for m in leaks if bag.name in m], leaks  # "unclosed file <... name='...'>"
 
 
 def test_cli_prints_only_recording_warnings(capsys: pytest.CaptureFixture[str]) -> None:
