@@ -147,9 +147,10 @@ class PinholeCamera:
         z = p[:, 2]
         front = z > 1e-6
         zs = np.where(front, z, 1.0)
-        xy = np.stack([p[:, 0] / zs, p[:, 1] / zs], axis=-1)
-        xy = self.distort(xy)
-        uv = np.stack([xy[:, 0] * self.fx + self.cx, xy[:, 1] * self.fy + self.cy], axis=-1)
+        # whole-array ufuncs instead of per-column ones and np.stack: the same divisions,
+        # products and sums element by element (bit-identical), at half the per-call cost
+        xy = self.distort(p[:, :2] / zs[:, None])
+        uv = xy * (self.fx, self.fy) + (self.cx, self.cy)
         return uv, front
 
     def border_pixels(self, per_side: int = 8) -> FloatArray:

@@ -147,13 +147,21 @@ def T_body_cam_nadir(pitch_deg: float = 0.0) -> FloatArray:
     return make_T(R_body_cam, np.zeros(3))
 
 
+#: np.allclose(R @ R.T, eye(3), atol=1e-4)'s per-element bound, atol + rtol * |eye| (rtol 1e-5)
+_ORTHONORMAL_TOL = 1e-4 + 1e-5 * np.abs(np.eye(3))
+_EYE3 = np.eye(3)
+
+
 def validate_pose(T_world_body: npt.ArrayLike, agl_m: float) -> None:
     """Raise `InvalidInputError` for a NaN or non-rigid pose or an AGL that is not positive."""
     T = np.asarray(T_world_body, dtype=np.float64)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+    if T.shape != (4, 4) or not np.isfinite(T).all():
         raise InvalidInputError("pose: T_world_body must be a finite 4x4 transform")
     R = T[:3, :3]
-    if not np.allclose(R @ R.T, np.eye(3), atol=1e-4) or abs(np.linalg.det(R) - 1.0) > 1e-4:
+    # the allclose test written out (T is finite here): allclose's generic path costs ~10x more
+    # and this runs for every physics step
+    orthonormal = bool((np.abs(R @ R.T - _EYE3) <= _ORTHONORMAL_TOL).all())
+    if not orthonormal or abs(np.linalg.det(R) - 1.0) > 1e-4:
         raise InvalidInputError("pose: rotation of T_world_body is not orthonormal")
     if not (isinstance(agl_m, (int, float)) and math.isfinite(agl_m) and agl_m > 0.0):
         raise InvalidInputError(

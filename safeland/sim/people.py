@@ -123,7 +123,7 @@ class Crowd:
         """(K, 2) positions."""
         if not self.people:
             return np.zeros((0, 2))
-        return np.stack([p.pos for p in self.people])
+        return np.array([p.pos for p in self.people])  # np.stack's checks cost 2x
 
     # -- intruders ---------------------------------------------------------------------------
     def _schedule(
