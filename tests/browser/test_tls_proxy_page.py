@@ -5,6 +5,7 @@ the public status view, the PIN unlocks the full page through the proxy."""
 from __future__ import annotations
 
 import shutil
+import socket
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -14,12 +15,20 @@ import pytest
 
 from tests.browser.conftest import map_colour_pixels, open_page, phase, wait_until
 from tests.conftest import need
-from tests.integration.mavlink.support import SAFELAND, Procs
+from tests.integration.mavlink.support import SAFELAND, Procs, wait_for
 from tests.integration.security.test_nginx_proxy import certificate, nginx  # noqa: F401
 from webui.map_panel import MAP_ANCHOR_ID
 
 pytestmark = pytest.mark.browser
 PIN = "8215-3390-7741"
+
+
+def _listening(port: int) -> bool:
+    try:
+        socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
+    except OSError:
+        return False
+    return True
 
 
 @pytest.fixture
@@ -34,6 +43,8 @@ def proxied_demo(tmp_path: Path, nginx: tuple[int, int]) -> Iterator[tuple[str, 
         "demo",
     )
     try:
+        # until the demo listens nginx answers 502, and a page opened then never shows a phase
+        assert wait_for(lambda: _listening(upstream), 90, 0.2), procs.procs[0].output()[-2000:]
         yield f"https://localhost:{tls_port}/", procs
     finally:
         procs.stop_all()
@@ -56,15 +67,7 @@ def test_demo_page_through_the_tls_proxy(
         page.set_default_timeout(30_000)
         sockets: list[str] = []
         page.on("websocket", lambda ws: sockets.append(ws.url))
-        t_end = time.monotonic() + 60  # the demo and nginx may take a moment to listen
-        while True:
-            try:
-                open_page(page, url)
-                break
-            except Exception:
-                if time.monotonic() > t_end:
-                    raise
-                time.sleep(1.0)
+        open_page(page, url)
         assert page.url.startswith("https://")
         assert sockets and all(s.startswith("wss://") for s in sockets), sockets
         # behind the proxy a viewer without the PIN gets the status view: the phase, no map
