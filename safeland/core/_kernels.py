@@ -526,3 +526,60 @@ def track_still(
         out_cols[:kept].copy(),
         out_secs[:kept].copy(),
     )
+
+
+@njit(cache=True, nogil=True)
+def segment_maxima(labels, n_labels, clearance, good):
+    """Per connected segment (`labels` 1..n_labels-1) its good cell of largest clearance; of equal
+    ones the last in row-major order, as a stable lexsort by (label, clearance) picks.
+
+    Returns rows, cols and clearances of the segments that have a good cell, by label.
+    """
+    best_val = np.full(n_labels, -np.inf, dtype=np.float32)
+    best_idx = np.full(n_labels, -1, dtype=np.int64)
+    h = clearance.shape[0]
+    w = clearance.shape[1]
+    for r in range(h):
+        for c in range(w):
+            if good[r, c]:
+                lab = labels[r, c]
+                v = clearance[r, c]
+                if v >= best_val[lab]:
+                    best_val[lab] = v
+                    best_idx[lab] = r * w + c
+    k = 0
+    for lab in range(n_labels):
+        if best_idx[lab] >= 0:
+            k += 1
+    rows = np.empty(k, dtype=np.int64)
+    cols = np.empty(k, dtype=np.int64)
+    vals = np.empty(k, dtype=np.float32)
+    k = 0
+    for lab in range(n_labels):
+        i = best_idx[lab]
+        if i >= 0:
+            rows[k] = i // w
+            cols[k] = i % w
+            vals[k] = best_val[lab]
+            k += 1
+    return rows, cols, vals
+
+
+@njit(cache=True, nogil=True)
+def clearance_from_distance(dt, mask, cell_m, out):
+    """Distance transform (h+2, w+2) of the padded mask -> clearance (h, w) in metres, 0 outside
+    the mask: sqrt(rint(d * d)) snapped (OpenCV's last bits vary), minus half a cell, times
+    cell_m (float32), clamped at 0. float32 throughout, as the numpy expressions it replaces."""
+    h = out.shape[0]
+    w = out.shape[1]
+    half = np.float32(0.5)
+    zero = np.float32(0.0)
+    for r in range(h):
+        for c in range(w):
+            if mask[r, c]:
+                d = dt[r + 1, c + 1]
+                d = np.sqrt(np.rint(d * d))
+                v = (d - half) * cell_m
+                out[r, c] = v if v > zero else zero
+            else:
+                out[r, c] = zero

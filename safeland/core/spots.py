@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from safeland.core import _kernels
 from safeland.core.classes import CLASS_NAMES, DYNAMIC_CLASSES, UNKNOWN
 from safeland.core.errors import InvalidInputError
 from safeland.core.mapping import MapSnapshot
@@ -75,14 +76,12 @@ def _clearance_m(mask: npt.NDArray[np.bool_], cell_m: float) -> npt.NDArray[np.f
     """
     padded = np.zeros((mask.shape[0] + 2, mask.shape[1] + 2), dtype=np.uint8)
     padded[1:-1, 1:-1] = mask
-    dt = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
+    dt = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
     # The exact distance is the root of an integer; OpenCV's float result differs in its last
     # bits from process to process (SIMD paths), which flipped ties between cells of the same
-    # segment and made trials irreproducible. Snap to the integer square first.
-    dt = np.sqrt(np.rint(dt * dt))
-    out = (dt - 0.5) * np.float32(cell_m)
-    np.maximum(out, 0.0, out=out)
-    out[~mask] = 0.0
+    # segment and made trials irreproducible. The kernel snaps to the integer square first.
+    out = np.empty(mask.shape, dtype=np.float32)
+    _kernels.clearance_from_distance(dt, mask, np.float32(cell_m), out)
     return out
 
 
@@ -114,15 +113,12 @@ def find_candidates(
         if not good.any():
             continue
         n_labels, labels = cv2.connectedComponents(mask.view(np.uint8), connectivity=8)
-        rr, cc = np.nonzero(good)
-        lab = labels[rr, cc]
-        val = clearance[rr, cc]
-        order = np.lexsort((val, lab))  # by label, then clearance ascending
-        lab_sorted = lab[order]
-        last = np.r_[lab_sorted[1:] != lab_sorted[:-1], True]
-        for idx in order[last]:
-            x_m, y_m = snapshot.center_of(int(rr[idx]) + r0, int(cc[idx]) + c0)
-            out.append(LandingSpot(x_m, y_m, float(val[idx]), int(c)))
+        # each segment's good cell of largest clearance, by label (one compiled pass: the
+        # nonzero / lexsort version cost 3x as much)
+        top_r, top_c, top_m = _kernels.segment_maxima(labels, n_labels, clearance, good)
+        for r, col, clear_m in zip(top_r.tolist(), top_c.tolist(), top_m.tolist()):
+            x_m, y_m = snapshot.center_of(r + r0, col + c0)
+            out.append(LandingSpot(x_m, y_m, clear_m, int(c)))
     return out
 
 

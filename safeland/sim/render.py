@@ -173,19 +173,19 @@ def _draw_people(
         return drawn
     T = np.asarray(T_world_cam, dtype=np.float64)
     T_cam_world = np.linalg.inv(T)
+    R_T, t_cw = T_cam_world[:3, :3].T, T_cam_world[:3, 3]
     H, W = ids.shape
+    # the disc's bounding square, corners (-r,-r) (-r,r) (r,-r) (r,r) around the person
+    dx_m = np.array([-radius_m, -radius_m, radius_m, radius_m])
+    dy_m = np.array([-radius_m, radius_m, -radius_m, radius_m])
+    ring = np.zeros((4, 3))
     for i, (px, py) in enumerate(pts):
         if not (math.isfinite(px) and math.isfinite(py)):
             continue
-        ring = np.array(
-            [
-                [px + dx, py + dy, 0.0]
-                for dx in (-radius_m, radius_m)
-                for dy in (-radius_m, radius_m)
-            ]
-        )
-        pc = ring @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
-        if np.any(pc[:, 2] <= 1e-3):
+        np.add(dx_m, px, out=ring[:, 0])
+        np.add(dy_m, py, out=ring[:, 1])
+        pc = ring @ R_T + t_cw
+        if (pc[:, 2] <= 1e-3).any():
             continue
         uv, _ = camera.project(pc)
         u0 = max(int(math.floor(uv[:, 0].min())) - 1, 0)
@@ -240,7 +240,9 @@ def _draw_people_h(
         uu, vv = np.meshgrid(
             np.arange(u0, u1, dtype=np.float64), np.arange(v0, v1, dtype=np.float64)
         )
-        p = Hm @ np.stack([uu.ravel(), vv.ravel(), np.ones(uu.size)])
+        uv1 = np.ones((3, uu.size))  # homogeneous pixel coordinates (np.stack costs more)
+        uv1[0], uv1[1] = uu.ravel(), vv.ravel()
+        p = Hm @ uv1
         col, row = p[0] / p[2], p[1] / p[2]
         shape = uu.shape
         return ((col + 0.5) * r + x0).reshape(shape), ((row + 0.5) * r + y0).reshape(shape)
