@@ -204,6 +204,7 @@ def _stalled_clients(port: int, n: int, stop: threading.Event) -> threading.Thre
             subprotocols=[f"viser-v{viser.__version__}"],  # type: ignore[list-item]
             max_queue=1,
             max_size=None,
+            close_timeout=1.0,  # the server's reply to our close waits behind what we never read
         ) as ws:
             await ws.send(msgspec.msgpack.encode(camera))
             while not stop.is_set():  # never recv(): the TCP window fills and stays full
@@ -350,8 +351,11 @@ def measure(
     viewport: tuple[int, int] = (1280, 800),
     hide_3d: bool = False,
     view: str | Sequence[str] = "auto",
+    warmup_s: float = 3.0,
 ) -> dict[str, Any]:
     """Run the demo, connect `browsers` pages for `seconds`, return the figures.
+
+    `warmup_s`: wait this long before each measurement without pages (first frames, kernels).
 
     `view`: "auto" (the page decides: no 3D view in a software-rendered browser), "2d" or "3d"
     (the page's `?view=` override), or several, measured one after the other on the same demo
@@ -379,7 +383,7 @@ def measure(
 
     threading.Thread(target=restart_when_landed, daemon=True).start()
     try:
-        time.sleep(3.0)  # warm-up (first frames, kernels)
+        time.sleep(warmup_s)
         t0 = time.monotonic()
         time.sleep(seconds)
         t1 = time.monotonic()
@@ -390,7 +394,7 @@ def measure(
         if stalled:
             stop_stalled = threading.Event()
             th = _stalled_clients(app.station.port, stalled, stop_stalled)
-            time.sleep(3.0)
+            time.sleep(warmup_s)
             ts0 = time.monotonic()
             time.sleep(seconds)
             stalled_hz = _rate(list(app.session.step_times), ts0, time.monotonic())

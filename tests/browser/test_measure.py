@@ -22,11 +22,13 @@ def test_measure_reports_rates_latency_bandwidth_and_the_main_thread() -> None:
     settings = DemoSettings(seed=1, scene=demo_choices()["scene"][0], people=2, segmenter="truth")
     out = measure(
         browsers=1,
-        seconds=6.0,
+        seconds=3.0,  # enough frames for every figure; the tool defaults to longer
         settings=settings,
         chromium=CHROMIUM,
         stalled=1,
         view=("auto", "3d"),
+        viewport=(640, 480),  # fewer pixels for the software-rendered 3D view
+        warmup_s=1.0,
     )
     assert out["pipeline_hz_no_browser"] > 0 and out["pipeline_hz_with_browsers"] > 0
     assert out["pipeline_hz_with_stalled_clients"] > 0
