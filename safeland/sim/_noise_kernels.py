@@ -46,3 +46,49 @@ def hwc_to_chw(src, out):
             orow = out[k, r]
             for c in range(w):
                 orow[c] = srow[c, k]
+
+
+@njit(cache=True, nogil=True)
+def _reflect101(i, n):
+    """OpenCV's BORDER_REFLECT_101 index (..., 2, 1 | 0, 1, ..., n-1 | n-2, ...): its
+    borderInterpolate, which folds until the index lands inside (tiny images included)."""
+    if n == 1:
+        return 0
+    while i < 0 or i >= n:
+        i = -i if i < 0 else 2 * n - 2 - i
+    return i
+
+
+@njit(cache=True, nogil=True)
+def label_people_ground(values, person, labels):
+    """At each pixel where values[person] > 0, labels := the most common other class around it:
+    `cv2.blur(values as (h, w, C) with the person channel zeroed, (5, 5)).argmax(axis=-1)`, but
+    only at those pixels (a few per frame instead of all of them).
+
+    The window sums are exact in float64, as OpenCV's box filter keeps them (float64 running sums
+    of float32 values), and each mean is rounded once to float32, as OpenCV does; so the first
+    maximum is the same class.
+    """
+    C = values.shape[0]
+    h = values.shape[1]
+    w = values.shape[2]
+    radius = 2
+    scale = 1.0 / 25.0
+    for r in range(h):
+        for c in range(w):
+            if not values[person, r, c] > 0:
+                continue
+            best = np.float32(-1.0)
+            arg = 0
+            for k in range(C):
+                s = 0.0
+                if k != person:
+                    for dy in range(-radius, radius + 1):
+                        y = _reflect101(r + dy, h)
+                        for dx in range(-radius, radius + 1):
+                            s += values[k, y, _reflect101(c + dx, w)]
+                mean = np.float32(s * scale)
+                if mean > best:
+                    best = mean
+                    arg = k
+            labels[r, c] = arg

@@ -87,6 +87,19 @@ def block_fractions(
     return one_hot_downsample(ids, factor, conservative_dynamic=conservative_dynamic)
 
 
+def _label_people_ground(
+    frac: npt.NDArray[np.float32], person: npt.NDArray[np.bool_], labels: npt.NDArray[np.intp]
+) -> None:
+    """Person pixels take the scene under them: the most common other class in a 5 x 5 box."""
+    if min(frac.shape[1:]) >= 5:  # the window fits: the kernel, at the person pixels only
+        _noise_kernels.label_people_ground(frac, int(Cls.PERSON), labels)
+    elif person.any():  # a tiny image: OpenCV's own border rules
+        others = np.ascontiguousarray(frac.transpose(1, 2, 0))
+        others[..., Cls.PERSON] = 0.0
+        ground = cv2.blur(others, (5, 5)).argmax(axis=-1)
+        labels[person] = ground[person]
+
+
 class NoisySegmenter:
     """Truth with realistic errors (rates in `SimConfig`), seeded for reproducible trials.
 
@@ -135,12 +148,7 @@ class NoisySegmenter:
         person = frac[Cls.PERSON] > 0
         labels = np.empty((h, w), dtype=np.intp)
         _noise_kernels.argmax_chw(frac, labels)  # frac.argmax(axis=0), 2.5x faster
-        if person.any():
-            # the scene under each person: the most common other class around it
-            others = np.ascontiguousarray(frac.transpose(1, 2, 0))
-            others[..., Cls.PERSON] = 0.0
-            ground = cv2.blur(others, (5, 5)).argmax(axis=-1)
-            labels[person] = ground[person]
+        _label_people_ground(frac, person, labels)
         # blob confusions: a region takes its confusion partner's label
         for _ in range(int(rng.poisson(cfg.noise_confusion_rate))):
             cy, cx = rng.integers(0, h), rng.integers(0, w)
