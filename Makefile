@@ -37,8 +37,12 @@ lint: $(STAMP)
 	$(VENV)/bin/mypy safeland
 	$(VENV)/bin/lint-imports
 
+# two workers, whole test files to each (a module's browser and servers are set up once): many
+# tests wait on real time (live flights, link cuts, pages), so two at once halve the wall time on
+# 2 cores; `make test PYTEST_WORKERS=0` runs everything in one process
+PYTEST_WORKERS ?= 2
 test: $(STAMP) browser lint
-	$(VENV)/bin/pytest -q $(PYTEST_ARGS)
+	$(VENV)/bin/pytest -q -n $(PYTEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
