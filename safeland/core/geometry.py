@@ -27,6 +27,7 @@ __all__ = [
     "quat_from_rot",
     "rot_from_euler",
     "rot_from_quat",
+    "validate_agl",
     "validate_pose",
     "yaw_from_rot",
 ]
@@ -163,6 +164,11 @@ def validate_pose(T_world_body: npt.ArrayLike, agl_m: float) -> None:
     orthonormal = bool((np.abs(R @ R.T - _EYE3) <= _ORTHONORMAL_TOL).all())
     if not orthonormal or abs(np.linalg.det(R) - 1.0) > 1e-4:
         raise InvalidInputError("pose: rotation of T_world_body is not orthonormal")
+    validate_agl(agl_m)
+
+
+def validate_agl(agl_m: float) -> None:
+    """Raise `InvalidInputError` for an AGL that is not a positive finite number."""
     if not (isinstance(agl_m, (int, float)) and math.isfinite(agl_m) and agl_m > 0.0):
         raise InvalidInputError(
             f"agl: height above ground must be a positive number, got {agl_m!r}"

@@ -18,7 +18,7 @@ from safeland.core.classes import class_id
 from safeland.core.config import SafelandConfig
 from safeland.core.decision import Command, Decision, Event, Phase
 from safeland.core.errors import InvalidInputError
-from safeland.core.geometry import T_body_cam_nadir, validate_pose
+from safeland.core.geometry import T_body_cam_nadir, validate_agl, validate_pose
 from safeland.core.mapping import GroundMap, MapSnapshot, Observation
 from safeland.core.segmenter import Segmentation, Segmenter
 from safeland.core.spots import (
@@ -307,7 +307,7 @@ class LandingPipeline:
                 pose = None
         if agl is not None:
             try:
-                validate_pose(np.eye(4), agl)
+                validate_agl(agl)
             except InvalidInputError as err:
                 warnings.append(str(err))
                 agl = None

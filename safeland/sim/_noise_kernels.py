@@ -92,3 +92,18 @@ def label_people_ground(values, person, labels):
                     best = mean
                     arg = k
             labels[r, c] = arg
+
+
+@njit(cache=True, nogil=True)
+def take_rows(table, labels, out):
+    """out[r, c] = table[labels[r, c]]: `table[labels]` for a (K, C) table and (h, w) labels,
+    into (h, w, C), without numpy's generic fancy-index machinery."""
+    h = labels.shape[0]
+    w = labels.shape[1]
+    C = table.shape[1]
+    for r in range(h):
+        for c in range(w):
+            src = table[labels[r, c]]
+            dst = out[r, c]
+            for k in range(C):
+                dst[k] = src[k]

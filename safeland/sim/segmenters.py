@@ -157,7 +157,8 @@ class NoisySegmenter:
             m = (yy - cy) ** 2 + (xx - cx) ** 2 <= r * r
             labels = np.where(m, self._partner[labels], labels)
         # soft scores: the winner gets `peak`, most of the rest its partner, a floor the others
-        probs: np.ndarray = T[labels]  # (h, w, C) float32
+        probs: np.ndarray = np.empty((h, w, C), dtype=np.float32)
+        _noise_kernels.take_rows(T, labels, probs)  # T[labels], 2x faster
         if cfg.noise_blur_px > 0:  # blurred class boundaries (rows still sum to 1)
             probs = cv2.GaussianBlur(probs, (0, 0), cfg.noise_blur_px)
         # people: detected with the peak score unless missed in this frame
