@@ -23,6 +23,7 @@ from safeland.analysis.html import fmt, table
 from safeland.analysis.streams import FlightStreams
 from safeland.core.errors import SafelandError
 from safeland.recording.autopilot_log import AutopilotLog
+from safeland.recording.timesync import ncc, smooth, zscore
 
 if TYPE_CHECKING:
     from safeland.recording.reader import Flight
@@ -84,38 +85,6 @@ class Alignment:
         }
 
 
-def _zscore(x: FloatArray) -> FloatArray:
-    s = float(np.std(x))
-    return (x - float(np.mean(x))) / (s if s > 1e-9 else 1.0)
-
-
-def _smooth(x: FloatArray, k: int) -> FloatArray:
-    """Moving mean over k samples, the ends padded with their own values (no edge spikes)."""
-    pad = np.pad(x, (k // 2, k - 1 - k // 2), mode="edge")
-    return np.convolve(pad, np.ones(k) / k, mode="valid")
-
-
-def _ncc(a: FloatArray, b: FloatArray, min_overlap: int) -> FloatArray:
-    """Pearson correlation over the overlap at every lag k (a[i + k] with b[i]); -inf where
-    the overlap is under `min_overlap` samples or flat."""
-    from scipy.signal import fftconvolve
-
-    def corr(x: FloatArray, y: FloatArray) -> FloatArray:
-        return np.asarray(fftconvolve(x, y[::-1], mode="full"))
-
-    oa, ob = np.ones_like(a), np.ones_like(b)
-    n = np.rint(corr(oa, ob))
-    sab, sa, sb = corr(a, b), corr(a, ob), corr(oa, b)
-    sa2, sb2 = corr(a * a, ob), corr(oa, b * b)
-    nn = np.maximum(n, 1)
-    cov = sab - sa * sb / nn
-    va = np.maximum(sa2 - sa * sa / nn, 0.0)
-    vb = np.maximum(sb2 - sb * sb / nn, 0.0)
-    den = np.sqrt(va * vb)
-    ok = (n >= min_overlap) & (den > 1e-9 * nn)
-    return np.where(ok, cov / np.where(ok, den, 1.0), -np.inf)
-
-
 def align_tracks(
     flight_t_s: FloatArray,
     flight_z_m: FloatArray,
@@ -153,10 +122,10 @@ def align_tracks(
             "0.2 m): the flight and the log share no clock and no height profile to align by"
         )
     k = max(1, int(round(0.5 * hz)))  # vertical speed over half a second
-    vf = np.gradient(_smooth(hf, k), dt)
-    vl = np.gradient(_smooth(hl, k), dt)
-    ch = _ncc(_zscore(hf), _zscore(hl), min_overlap)
-    cv = _ncc(_zscore(vf), _zscore(vl), min_overlap)
+    vf = np.gradient(smooth(hf, k), dt)
+    vl = np.gradient(smooth(hl, k), dt)
+    ch = ncc(zscore(hf), zscore(hl), min_overlap)
+    cv = ncc(zscore(vf), zscore(vl), min_overlap)
     c = 0.5 * (ch + cv)
     i = int(np.argmax(c))
     peak = float(c[i])
