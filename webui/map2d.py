@@ -327,12 +327,23 @@ def render_map2d(
             cv2.circle(img, p, _r(2), (255, 0, 0), -1, cv2.LINE_AA, _SHIFT)
     cu = (size_px - 1) / 2.0
     _drone_arrow(img, (cu, cu), yaw - up)
-    bar_m, bar_px, bar_uv = _scale_bar(img, k)
+    return _finish(img, A, k, orientation, up)
+
+
+def _finish(
+    img: npt.NDArray[np.uint8],
+    A: npt.NDArray[np.float64],
+    px_per_m: float,
+    orientation: Orientation,
+    up: float,
+) -> Map2D:
+    """The scale bar and north arrow drawn over `img`, and the `Map2D` that describes it."""
+    bar_m, bar_px, bar_uv = _scale_bar(img, px_per_m)
     _north_arrow(img, orientation, up)
     return Map2D(
         rgb=img,
         A_px_world=A,
-        px_per_m=k,
+        px_per_m=px_per_m,
         orientation=orientation,
         up_rad=up,
         scale_bar_m=bar_m,
@@ -473,18 +484,7 @@ def render_track2d(
     if vehicle_xy_m is not None and all(math.isfinite(v) for v in vehicle_xy_m):
         u, v = (A @ np.array([vehicle_xy_m[0], vehicle_xy_m[1], 1.0])).tolist()
         _drone_arrow(img, (u, v), yaw_rad - up)
-    bar_m, bar_px, bar_uv = _scale_bar(img, k)
-    _north_arrow(img, orientation, up)
-    return Map2D(
-        rgb=img,
-        A_px_world=A,
-        px_per_m=k,
-        orientation=orientation,
-        up_rad=up,
-        scale_bar_m=bar_m,
-        scale_bar_px=bar_px,
-        scale_bar_uv=bar_uv,
-    )
+    return _finish(img, A, k, orientation, up)
 
 
 def _encode(bgr: npt.NDArray[np.uint8], fmt: str, jpeg_quality: int) -> bytes:
