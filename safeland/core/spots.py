@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -202,6 +203,23 @@ class ZoneCheck:
         return ""
 
 
+@lru_cache(maxsize=64)
+def _class_table(classes: tuple[int, ...]) -> npt.NDArray[np.bool_]:
+    """Membership over all uint8 ids: table[ids] is np.isin(ids, classes)."""
+    table = np.zeros(256, dtype=bool)
+    table[np.asarray(classes, dtype=np.uint8)] = True
+    table.flags.writeable = False
+    return table
+
+
+def _is_in(ids: npt.NDArray[np.uint8], classes: Sequence[int]) -> npt.NDArray[np.bool_]:
+    """np.isin(ids, classes) for uint8 ids by table lookup (np.isin's set logic costs ~20 us a
+    call, and check_zone runs on every tick)."""
+    if ids.dtype != np.uint8:
+        return np.isin(ids, np.asarray(classes, dtype=np.uint8))
+    return _class_table(tuple(classes))[ids]
+
+
 def check_zone(
     snapshot: MapSnapshot,
     x_m: float,
@@ -238,11 +256,11 @@ def check_zone(
     xs = snapshot.origin_xy_m[0] + (np.arange(c0, c1) + 0.5) * cell - x_m
     d2 = ys[:, None] ** 2 + xs[None, :] ** 2
     disc = d2 <= r_safe_m * r_safe_m
-    dyn_all = disc & np.isin(block, np.asarray(dynamic_classes, dtype=np.uint8))
+    dyn_all = disc & _is_in(block, dynamic_classes)
     vals = block[disc]
     known = vals != UNKNOWN
     dyn = dyn_all[disc]
-    unsafe = known & ~np.isin(vals, np.asarray(safe_classes, dtype=np.uint8))
+    unsafe = known & ~_is_in(vals, safe_classes)
     dyn_cls = None
     if dyn.any():
         ids, counts = np.unique(vals[dyn], return_counts=True)
@@ -252,7 +270,7 @@ def check_zone(
     recent = int(np.count_nonzero(disc & (still >= 0.0))) if still is not None else 0
     near_cells, nearest_m, nearest_cls = 0, None, None
     if near_m > 0.0 and len(near_classes):
-        watched = np.isin(block, np.asarray(near_classes, dtype=np.uint8))
+        watched = _is_in(block, near_classes)
         ring = (d2 <= r_out_m * r_out_m) & ~disc & watched
         if ring.any() and still is not None and math.isfinite(still_s):
             ring &= ~_standing(watched, still >= still_s)
