@@ -413,6 +413,7 @@ def block_fractions(ids, factor, dynamic_priority, out):
     h = out.shape[1]
     w = out.shape[2]
     out[:] = 0.0
+    cnt = np.zeros(256, dtype=np.int32)  # per-id counts of a mixed block, reset after each
     for r in range(h):
         y0 = r * factor
         for c in range(w):
@@ -423,7 +424,7 @@ def block_fractions(ids, factor, dynamic_priority, out):
                 if v0 < out.shape[0]:
                     out[v0, r, c] = 1.0
             else:
-                _mixed_block(ids, y0, x0, factor, dynamic_priority, out, r, c)
+                _mixed_block(ids, y0, x0, factor, dynamic_priority, cnt, out, r, c)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -436,21 +437,28 @@ def _block_uniform(ids, y0, x0, factor, v0):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _mixed_block(ids, y0, x0, factor, dynamic_priority, out, r, c):
-    """One block of several ids into `out[:, r, c]` (zeroed): the dynamic winner, or fractions."""
+def _mixed_block(ids, y0, x0, factor, dynamic_priority, cnt, out, r, c):
+    """One block of several ids into `out[:, r, c]` (zeroed): the dynamic winner, or fractions.
+    `cnt` (256 zeros) is the caller's buffer, all zero again on return."""
     C = out.shape[0]
-    cnt = np.zeros(256, dtype=np.int32)
     for y in range(y0, y0 + factor):
         for x in range(x0, x0 + factor):
             cnt[ids[y, x]] += 1
+    winner = -1
     for i in range(dynamic_priority.shape[0]):
         if cnt[dynamic_priority[i]] > 0:
-            out[dynamic_priority[i], r, c] = 1.0
-            return
-    inv = np.float32(1.0 / (factor * factor))
-    for k in range(C):
-        if cnt[k] > 0:
-            out[k, r, c] = cnt[k] * inv
+            winner = dynamic_priority[i]
+            break
+    if winner >= 0:
+        out[winner, r, c] = 1.0
+    else:
+        inv = np.float32(1.0 / (factor * factor))
+        for k in range(C):
+            if cnt[k] > 0:
+                out[k, r, c] = cnt[k] * inv
+    for y in range(y0, y0 + factor):  # only the ids this block touched
+        for x in range(x0, x0 + factor):
+            cnt[ids[y, x]] = 0
 
 
 @njit(cache=True, nogil=True)

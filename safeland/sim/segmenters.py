@@ -91,9 +91,11 @@ def _label_people_ground(
     frac: npt.NDArray[np.float32], person: npt.NDArray[np.bool_], labels: npt.NDArray[np.intp]
 ) -> None:
     """Person pixels take the scene under them: the most common other class in a 5 x 5 box."""
+    if not person.any():  # most frames: nothing to relabel
+        return
     if min(frac.shape[1:]) >= 5:  # the window fits: the kernel, at the person pixels only
         _noise_kernels.label_people_ground(frac, int(Cls.PERSON), labels)
-    elif person.any():  # a tiny image: OpenCV's own border rules
+    else:  # a tiny image: OpenCV's own border rules
         others = np.ascontiguousarray(frac.transpose(1, 2, 0))
         others[..., Cls.PERSON] = 0.0
         ground = cv2.blur(others, (5, 5)).argmax(axis=-1)
