@@ -293,26 +293,41 @@ def review_log(log: AutopilotLog, *, limits: LinkLimits | None = None) -> Teleme
     )
 
 
-def _mode_bands(r: TelemetryReview) -> tuple[list[svg.Band], list[tuple[str, str]]]:
+@dataclass(frozen=True, slots=True)
+class _TimeOverlay:
+    """What every plot over the log's time shows beside its series: the modes as bands (and
+    their legend), touchdowns and failsafes as markers, the log's time range."""
+
+    bands: list[svg.Band]
+    legend: list[tuple[str, str]]
+    markers: list[svg.Marker]
+    x_range: tuple[float, float]
+
+
+def _time_overlay(r: TelemetryReview) -> _TimeOverlay:
     colors: dict[str, str] = {}
     bands = []
     for i, m in enumerate(r.modes):
         c = colors.setdefault(m["mode"], _MODE_COLORS[len(colors) % len(_MODE_COLORS)])
         t1 = r.modes[i + 1]["t_s"] if i + 1 < len(r.modes) else r.duration_s
         bands.append(svg.Band(m["t_s"], t1, c, m["mode"], 0.18))
-    return bands, [(k, v) for k, v in colors.items()]
+    markers = [svg.Marker(td["t_s"], "#cf222e", "touchdown") for td in r.touchdowns]
+    markers += [svg.Marker(f["t_s"], "#fb8500", f["kind"], dash=True) for f in r.failsafes[:20]]
+    return _TimeOverlay(
+        bands=bands,
+        legend=[(k, v) for k, v in colors.items()],
+        markers=markers,
+        x_range=(0.0, max(r.duration_s, 1e-3)),
+    )
 
 
 def telemetry_report_html(r: TelemetryReview, log: AutopilotLog) -> str:
     """The review page: cards, plots (height with mode bands, speeds, track), tables."""
     name = log.path.name
-    bands, legend = _mode_bands(r)
-    markers = [svg.Marker(td["t_s"], "#cf222e", "touchdown") for td in r.touchdowns]
-    markers += [svg.Marker(f["t_s"], "#fb8500", f["kind"], dash=True) for f in r.failsafes[:20]]
-    x_range = (0.0, max(r.duration_s, 1e-3))
+    overlay = _time_overlay(r)
     parts = _review_head(r, name)
-    parts += _height_section(r, log, bands, markers, legend, x_range)
-    parts += _motion_section(r, log, bands, markers, legend, x_range)
+    parts += _height_section(r, log, overlay)
+    parts += _motion_section(r, log, overlay)
     parts += _review_tables(r)
     return page(f"Telemetry review: {name}", "".join(parts))
 
@@ -351,14 +366,7 @@ def _review_head(r: TelemetryReview, name: str) -> list[str]:
     return parts
 
 
-def _height_section(
-    r: TelemetryReview,
-    log: AutopilotLog,
-    bands: list[svg.Band],
-    markers: list[svg.Marker],
-    legend: list[tuple[str, str]],
-    x_range: tuple[float, float],
-) -> list[str]:
+def _height_section(r: TelemetryReview, log: AutopilotLog, overlay: _TimeOverlay) -> list[str]:
     """Height over time with the modes as bands, touchdowns and failsafes as markers."""
     not_agl = r.height_source == HEIGHT_HOME
     parts: list[str] = []
@@ -379,10 +387,10 @@ def _height_section(
         parts.append(
             svg.line_plot(
                 series,
-                bands=bands,
-                markers=markers,
-                x_range=x_range,
-                legend=legend,
+                bands=overlay.bands,
+                markers=overlay.markers,
+                x_range=overlay.x_range,
+                legend=overlay.legend,
                 x_label="time since the log's start (s)",
                 y_label=ylab,
                 title=f"Height ({r.height_source}) with the autopilot's modes",
@@ -399,14 +407,7 @@ def _height_section(
     return parts
 
 
-def _motion_section(
-    r: TelemetryReview,
-    log: AutopilotLog,
-    bands: list[svg.Band],
-    markers: list[svg.Marker],
-    legend: list[tuple[str, str]],
-    x_range: tuple[float, float],
-) -> list[str]:
+def _motion_section(r: TelemetryReview, log: AutopilotLog, overlay: _TimeOverlay) -> list[str]:
     """Vertical and horizontal speed, and the track coloured by mode."""
     parts: list[str] = []
     if log.has_position:
@@ -419,9 +420,9 @@ def _motion_section(
                     svg.Series(t, vz.tolist(), "#1f6feb", "vertical (up +)"),
                     svg.Series(t, vh.tolist(), "#2da44e", "horizontal"),
                 ],
-                bands=bands,
-                markers=markers,
-                x_range=x_range,
+                bands=overlay.bands,
+                markers=overlay.markers,
+                x_range=overlay.x_range,
                 legend=[("vertical (up +)", "#1f6feb"), ("horizontal", "#2da44e")],
                 x_label="time since the log's start (s)",
                 y_label="speed (m/s)",
@@ -432,7 +433,7 @@ def _motion_section(
         # track, coloured by mode
         track = []
         mode_t = [m["t_s"] for m in r.modes]
-        colors = dict(legend)
+        colors = dict(overlay.legend)
         for i, m in enumerate(r.modes or [{"t_s": 0.0, "mode": ""}]):
             t1 = mode_t[i + 1] if i + 1 < len(mode_t) else math.inf
             sel = (log.pose_t_s >= m["t_s"]) & (log.pose_t_s <= t1)
@@ -456,7 +457,7 @@ def _motion_section(
                 track + tds,
                 x_range=(cx - half, cx + half),
                 y_range=(cy - half, cy + half),
-                legend=legend,
+                legend=overlay.legend,
                 x_label="east (m)",
                 y_label="north (m)",
                 title="Track (ENU), coloured by mode; red: touchdowns",
