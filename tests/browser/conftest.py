@@ -91,6 +91,23 @@ def open_page_3d(page: Any, url: str) -> None:
     )
 
 
+def pin_box(page: Any) -> Any:
+    """The per-client PIN text box (viser labels it with a sibling, not a <label>)."""
+    return page.locator(
+        "xpath=//p[normalize-space()='Operator PIN']"
+        "/ancestor::div[contains(@class,'mantine-Flex-root')][1]//input"
+    )
+
+
+def unlock_with_pin(page: Any, pin: str) -> None:
+    """Type the PIN into a page served by another process, press Unlock and wait for the
+    operator's Pause button (the box syncs its value to the server asynchronously)."""
+    pin_box(page).fill(pin)
+    time.sleep(1.0)
+    page.locator("button:has-text('Unlock')").click(timeout=60_000)
+    page.locator("button:has-text('Pause')").wait_for(timeout=30_000)
+
+
 def phase(page: Any) -> str:
     """The phase the page shows."""
     return str(page.locator("#sl-phase").first.get_attribute("data-phase") or "")

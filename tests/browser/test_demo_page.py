@@ -22,6 +22,7 @@ from tests.browser.conftest import (
     open_page,
     open_page_3d,
     phase,
+    pin_box,
     wait_until,
 )
 from webui.demo import DemoApp, build_demo
@@ -68,14 +69,6 @@ def recorded_events(path: Path) -> list[dict[str, Any]]:
 def button(page: Any, label: str) -> Any:
     """A viser button by its label (a CSS query: role queries are slow on this busy page)."""
     return page.locator(f"button:has-text('{label}')")
-
-
-def pin_box(page: Any) -> Any:
-    """The per-client PIN text box (viser labels it with a sibling, not a <label>)."""
-    return page.locator(
-        "xpath=//p[normalize-space()='Operator PIN']"
-        "/ancestor::div[contains(@class,'mantine-Flex-root')][1]//input"
-    )
 
 
 def type_pin(page: Any, demo: DemoApp, pin: str) -> None:

@@ -12,7 +12,14 @@ from typing import Any
 
 import pytest
 
-from tests.browser.conftest import PIN, map_colour_pixels, open_page, phase, wait_until
+from tests.browser.conftest import (
+    PIN,
+    map_colour_pixels,
+    open_page,
+    phase,
+    unlock_with_pin,
+    wait_until,
+)
 from tests.integration.mavlink.support import SAFELAND, Procs, free_udp_port
 
 pytestmark = pytest.mark.browser
@@ -89,13 +96,7 @@ def test_live_page_operator_pause(live: tuple[str, Procs], new_page: Any, tmp_pa
     # the 2D operator map is there (software WebGL: no 3D view), streaming in class colours
     wait_until(lambda: map_colour_pixels(page) > 1000, 60, "the 2D map in class colours")
     assert page.evaluate("() => document.documentElement.dataset.slView") == "2d"
-    page.locator(
-        "xpath=//p[normalize-space()='Operator PIN']"
-        "/ancestor::div[contains(@class,'mantine-Flex-root')][1]//input"
-    ).fill(PIN)
-    time.sleep(1.0)  # the box syncs its value to the server asynchronously
-    page.locator("button:has-text('Unlock')").click(timeout=60_000)
-    page.locator("button:has-text('Pause')").wait_for(timeout=30_000)
+    unlock_with_pin(page, PIN)
     before = phase(page)
     page.locator("button:has-text('Pause')").click(timeout=60_000)
 

@@ -13,7 +13,7 @@ from typing import Any
 
 import pytest
 
-from tests.browser.conftest import map_colour_pixels, open_page, phase, wait_until
+from tests.browser.conftest import map_colour_pixels, open_page, phase, unlock_with_pin, wait_until
 from tests.conftest import need
 from tests.integration.mavlink.support import SAFELAND, Procs, wait_for
 from tests.integration.security.test_nginx_proxy import certificate, nginx  # noqa: F401
@@ -74,13 +74,7 @@ def test_demo_page_through_the_tls_proxy(
         assert phase(page) != ""
         time.sleep(2.0)
         assert not _has_map(page), "the map reached a viewer without the PIN"
-        page.locator(
-            "xpath=//p[normalize-space()='Operator PIN']"
-            "/ancestor::div[contains(@class,'mantine-Flex-root')][1]//input"
-        ).fill(PIN)
-        time.sleep(1.0)  # the box syncs its value to the server asynchronously
-        page.locator("button:has-text('Unlock')").click(timeout=60_000)
-        page.locator("button:has-text('Pause')").wait_for(timeout=30_000)
+        unlock_with_pin(page, PIN)
         # a flight that landed while the page came up through the proxy is restarted
         if phase(page) in ("LANDING", "LANDED"):
             page.locator("button:has-text('New landing')").click(timeout=60_000)
