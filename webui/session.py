@@ -588,16 +588,14 @@ class Session:
         if isinstance(live_events, (list, deque)):  # a live loop logs every event it sees
             events = tuple(_event_from_dict(e) for e in self._new_live_events(live_events))
         # the closed loop's tick carries the decisions of the telemetry ticks since the last
-        # frame; a live tick's `telemetry` is the vehicle's state (its ticks' events are in
-        # the loop's event log above)
-        tel_ticks = getattr(tick, "telemetry", ())
+        # frame; a live tick has none (its ticks' events are in the loop's event log above)
         self._clock.update(
             self._t_s,
             d,
             people,
             events,
             frame=tick.frame,
-            telemetry=tuple(tel_ticks) if isinstance(tel_ticks, (tuple, list)) else (),
+            telemetry=tuple(getattr(tick, "telemetry", ())),
         )
         for e in events:
             self._log_line(e.kind, _event_text(e), **{k: v for k, v in e.data.items()})

@@ -60,7 +60,9 @@ class LiveTick:
     decision: Decision
     t_s: float
     link: LinkState
-    telemetry: Telemetry
+    #: the vehicle's fused telemetry at the frame (not `telemetry`: on the closed loop's ticks
+    #: that name holds the tree's decisions on telemetry since the last frame)
+    vehicle: Telemetry
     guard: tuple[str, ...] = ()
     people_xy_m: npt.NDArray[np.float64] | None = None
 
