@@ -209,7 +209,11 @@ class MavlinkVehicle:
         if people is None:
             world = World.generate(self.seed, scene)
             people = Crowd(
-                n_people, np.random.default_rng(self.seed), world=world, spread_m=people_spread_m
+                n_people,
+                np.random.default_rng(self.seed),
+                world=world,
+                spread_m=people_spread_m,
+                keen=True,
             )
         self.model: VehicleModel = model
         self.people: PeopleModel = people

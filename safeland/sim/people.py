@@ -60,6 +60,10 @@ class Crowd:
         intruder_fraction, standing_fraction: shares of the other people.
         stay_prob: probability an intruder stays in the zone.
         landing_altitude_m: the commit altitude intruders must beat.
+        keen: intruders stand where they are until a descent begins, and one who cannot make
+            the drawn moment runs in at full speed if that still beats the commit, instead of
+            waiting for the next descent. The MAVLink vehicle's people are keen: it promises
+            that its first person walks in, however long the ground station takes to start.
     """
 
     def __init__(
@@ -74,6 +78,7 @@ class Crowd:
         standing_fraction: float = 0.25,
         stay_prob: float = 0.4,
         landing_altitude_m: float = 2.0,
+        keen: bool = False,
     ) -> None:
         if n < 0:
             raise ValueError("crowd: n must be >= 0")
@@ -81,6 +86,7 @@ class Crowd:
         self.world = world
         self.stay_prob = stay_prob
         self.landing_altitude_m = landing_altitude_m
+        self.keen = keen
         self.people: list[Person] = []
         for i in range(n):
             u = rng.random()
@@ -138,8 +144,11 @@ class Crowd:
         d = float(np.linalg.norm(p.goal - p.pos))
         arrive = t_s + self.rng.uniform(0.15, 0.85) * time_left
         need = d / max(arrive - t_s, 1e-3)
+        if need > MAX_RUN_SPEED_M_S and self.keen and d / MAX_RUN_SPEED_M_S <= 0.85 * time_left:
+            arrive, need = t_s + d / MAX_RUN_SPEED_M_S, MAX_RUN_SPEED_M_S
         if need > MAX_RUN_SPEED_M_S:  # cannot make it this descent: wait for the next one
             p.zone_xy = None
+            p.log.append(f"{t_s:.2f}: cannot reach ({zone[0]:.1f}, {zone[1]:.1f}) in time")
             return
         p.speed_m_s = float(min(max(need, 1.0), MAX_RUN_SPEED_M_S))
         p.start_s = arrive - d / p.speed_m_s
@@ -164,7 +173,8 @@ class Crowd:
                 p.tried_zone = zone  # one try per descent: no late re-draws near the ground
                 self._schedule(p, t_s, zone, agl_m, descent_m_s)
             if p.mode == "waiting":
-                self._wander(p, dt, t_s)
+                if not self.keen:
+                    self._wander(p, dt, t_s)
                 return
         if p.mode == "scheduled":
             if t_s < p.start_s:

@@ -91,4 +91,7 @@ def run(args: argparse.Namespace) -> int:
     )
     veh.run(stop, duration_s=args.duration)
     print(f"sim-vehicle: stopped; modes {' -> '.join(veh.modes_seen)}", file=sys.stderr)
+    for i, person in enumerate(getattr(veh.people, "people", ())):
+        for line in getattr(person, "log", ()):
+            print(f"sim-vehicle: person {i} ({person.kind}) at {line}", file=sys.stderr)
     return 0

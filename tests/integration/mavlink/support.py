@@ -63,7 +63,8 @@ class Proc:
 
     def output(self) -> str:
         """Everything it printed so far."""
-        self._fh.flush()
+        if not self._fh.closed:
+            self._fh.flush()
         return self.log.read_text(errors="replace")
 
 

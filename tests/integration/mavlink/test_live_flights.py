@@ -72,14 +72,19 @@ class Flight:
         """Wait for the ground station to exit; its recorded events and summary."""
         if self._result is None:
             rc = self.live.wait(timeout=120)
+            for p in self.procs.procs:
+                p.stop()  # the vehicle prints its people's log as it stops
             out = self.live.output()
-            others = "\n".join(p.output()[-1500:] for p in self.procs.procs if p is not self.live)
-            assert rc == 0, f"live exited {rc}:\n{out[-3000:]}\n--- others:\n{others}"
+            assert rc == 0, f"live exited {rc}:\n{out[-3000:]}\n--- others:\n{self.others()}"
             self._result = (
                 read_events(self.tmp / "live.mcap"),
                 json.loads((self.tmp / "live.json").read_text()),
             )
         return self._result
+
+    def others(self) -> str:
+        """The last output of the vehicle (its people's log) and the router."""
+        return "\n".join(p.output()[-1500:] for p in self.procs.procs if p is not self.live)
 
 
 @pytest.fixture(scope="module")
@@ -121,11 +126,12 @@ def flights(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Flig
             f.procs.stop_all()
 
 
-def _check_flight(events: list[dict[str, Any]], summary: dict[str, Any], mode: str) -> None:
+def _check_flight(flight: Flight, mode: str) -> None:
+    events, summary = flight.result()
     kinds = [e["kind"] for e in events]
     # the tree intervened because a person was in the landing zone
     iv = [e for e in events if e["kind"] in INTERVENTIONS]
-    assert iv, f"no intervention recorded; event kinds: {sorted(set(kinds))}"
+    assert iv, f"no intervention recorded; event kinds: {sorted(set(kinds))}\n{flight.others()}"
     assert any("person" in e.get("reason", "") for e in iv if e["kind"] in ("pause", "abort"))
     # link events: the autopilot, the mode it was put in, accepted mode change and land
     link = [e for e in events if e["kind"] == "link"]
@@ -151,13 +157,11 @@ def _check_flight(events: list[dict[str, Any]], summary: dict[str, Any], mode: s
 
 @pytest.mark.parametrize(("autopilot", "mode"), [("px4", "OFFBOARD"), ("ardupilot", "GUIDED")])
 def test_lands_with_person_intruding(flights: dict[str, Flight], autopilot: str, mode: str) -> None:
-    events, summary = flights[autopilot].result()
-    _check_flight(events, summary, mode)
-    assert summary["link"]["autopilot"] == autopilot
+    _check_flight(flights[autopilot], mode)
+    assert flights[autopilot].result()[1]["link"]["autopilot"] == autopilot
 
 
 def test_lands_through_mavproxy(flights: dict[str, Flight]) -> None:
     need("mavproxy" in flights, "mavproxy.py not installed (make install adds it)")
-    events, summary = flights["mavproxy"].result()
-    _check_flight(events, summary, "OFFBOARD")
-    assert summary["link"]["autopilot"] == "px4"
+    _check_flight(flights["mavproxy"], "OFFBOARD")
+    assert flights["mavproxy"].result()[1]["link"]["autopilot"] == "px4"

@@ -192,6 +192,33 @@ def test_intruders_arrive_before_the_commit() -> None:
     assert max(arrivals.values()) < 40.0 and min(arrivals.values()) > 2.0
 
 
+def _intrudes(crowd: Crowd, zone: tuple[float, float], agl: float) -> bool:
+    """Descend at 2 m/s from `agl` to the 2 m commit; whether the intruder reached the zone."""
+    t, dt = 0.0, 0.02
+    while agl > 2.0:
+        crowd.step(dt, t, zone_xy_m=zone, descending=True, agl_m=agl)
+        agl -= 2.0 * dt
+        t += dt
+    return crowd.people[0].intrusions > 0
+
+
+def test_keen_intruders_wait_in_place_and_run_to_make_the_commit() -> None:
+    zone = (5.0, 5.0)
+    made = {False: 0, True: 0}
+    for seed in range(20):
+        for keen in (False, True):
+            crowd = Crowd(1, np.random.default_rng(seed), spread_m=5.0, keen=keen)
+            start = crowd.people[0].pos.copy()
+            for i in range(500):  # 10 s with no descent
+                crowd.step(0.02, 0.02 * i, zone_xy_m=None, descending=False, agl_m=14.0)
+            moved = float(np.linalg.norm(crowd.people[0].pos - start))
+            assert (moved == 0.0) if keen else (moved > 0.0)
+            # 10 m from the zone, 6 s before the commit: in time only when running early enough
+            crowd.people[0].pos = np.array([zone[0] - 10.0, zone[1]])
+            made[keen] += _intrudes(crowd, zone, 14.0)
+    assert made[True] == 20 and made[False] < 15
+
+
 def test_config_sim_section_validates() -> None:
     assert SafelandConfig().sim.perception_hz == 10.0
     from safeland.core.errors import ConfigError
