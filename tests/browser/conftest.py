@@ -28,7 +28,7 @@ CHROMIUM_ARGS = [
     "--no-first-run",
 ]
 ARTIFACTS = REPO / "artifacts"
-PIN = "4321"
+PIN = "pin-4321"  # letters and a dash: no port number or stamp in the output can contain it
 
 pytestmark = pytest.mark.browser
 
