@@ -107,3 +107,78 @@ def take_rows(table, labels, out):
             dst = out[r, c]
             for k in range(C):
                 dst[k] = src[k]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _uniform(ids, y0, x0, factor, v0):
+    for y in range(y0, y0 + factor):
+        for x in range(x0, x0 + factor):
+            if ids[y, x] != v0:
+                return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def block_labels(ids, factor, n_classes, person, labels, has_person):
+    """Class ids (H, W) -> the first most common class of each factor x factor block (ids >=
+    n_classes count for nothing; a block of none is class 0) and whether it holds a person
+    pixel: `argmax_chw` of the block fractions and `fractions[person] > 0`, from integer counts
+    (the fractions are counts times one scale, so they order the classes the same way), without
+    writing the (C, h, w) fractions. At the person blocks, `labels` then takes the first most
+    common other class over the 5 x 5 blocks around (BORDER_REFLECT_101), as
+    `label_people_ground` does with the fractions' window sums (equal for a power-of-two factor,
+    whose fractions are exact: their sums then tie exactly where the counts do). The block grid
+    must be at least 5 x 5."""
+    h = labels.shape[0]
+    w = labels.shape[1]
+    cnt = np.zeros(256, dtype=np.int64)
+    n_person = 0
+    for r in range(h):
+        y0 = r * factor
+        for c in range(w):
+            x0 = c * factor
+            v0 = ids[y0, x0]
+            if _uniform(ids, y0, x0, factor, v0):
+                labels[r, c] = v0 if v0 < n_classes else 0
+                has_person[r, c] = v0 == person
+            else:
+                for y in range(y0, y0 + factor):
+                    for x in range(x0, x0 + factor):
+                        cnt[ids[y, x]] += 1
+                best = cnt[0]
+                arg = 0
+                for k in range(1, n_classes):
+                    if cnt[k] > best:
+                        best = cnt[k]
+                        arg = k
+                labels[r, c] = arg
+                has_person[r, c] = cnt[person] > 0
+                for y in range(y0, y0 + factor):
+                    for x in range(x0, x0 + factor):
+                        cnt[ids[y, x]] = 0
+            if has_person[r, c]:
+                n_person += 1
+    if n_person == 0:
+        return 0
+    radius = 2
+    for r in range(h):
+        for c in range(w):
+            if not has_person[r, c]:
+                continue
+            for dy in range(-radius, radius + 1):
+                y0 = _reflect101(r + dy, h) * factor
+                for dx in range(-radius, radius + 1):
+                    x0 = _reflect101(c + dx, w) * factor
+                    for y in range(y0, y0 + factor):
+                        for x in range(x0, x0 + factor):
+                            cnt[ids[y, x]] += 1
+            cnt[person] = 0
+            best = cnt[0]
+            arg = 0
+            for k in range(1, n_classes):
+                if cnt[k] > best:
+                    best = cnt[k]
+                    arg = k
+            labels[r, c] = arg
+            cnt[:] = 0
+    return n_person

@@ -136,6 +136,28 @@ class NoisySegmenter:
         P /= P.sum()
         return T.astype(np.float32), P.astype(np.float32)
 
+    def _labels(
+        self, class_ids: npt.NDArray[np.uint8]
+    ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.bool_]]:
+        """The truth label of each output pixel (its block's most common class; a person's the
+        ground under them) and where a person is."""
+        f = self.downsample
+        ids = np.asarray(class_ids)
+        h, w = (ids.shape[0] // f, ids.shape[1] // f) if ids.ndim == 2 else (0, 0)
+        if min(h, w) >= 5 and f & (f - 1) == 0 and ids.dtype == np.uint8:
+            # straight from the ids: the same labels as below without the 20 fraction planes
+            labels = np.empty((h, w), dtype=np.intp)
+            person = np.empty((h, w), dtype=np.bool_)
+            _noise_kernels.block_labels(ids, f, NUM_CLASSES, int(Cls.PERSON), labels, person)
+            return labels, person
+        # class-major from the compiled kernel (4x faster than the hwc bincount; same numbers)
+        frac = block_fractions(ids, f, conservative_dynamic=False)
+        person = frac[Cls.PERSON] > 0
+        labels = np.empty(frac.shape[1:], dtype=np.intp)
+        _noise_kernels.argmax_chw(frac, labels)  # frac.argmax(axis=0), 2.5x faster
+        _label_people_ground(frac, person, labels)
+        return labels, person
+
     def segment(self, frame: Frame) -> Segmentation:
         """A noisy softmax of the truth image."""
         if frame.truth_classes is None:
@@ -144,13 +166,9 @@ class NoisySegmenter:
         if self._tpl is None:
             self._tpl = self._templates()
         T, P = self._tpl
-        # class-major from the compiled kernel (4x faster than the hwc bincount; same numbers)
-        frac = block_fractions(frame.truth_classes, self.downsample, conservative_dynamic=False)
-        C, h, w = frac.shape
-        person = frac[Cls.PERSON] > 0
-        labels = np.empty((h, w), dtype=np.intp)
-        _noise_kernels.argmax_chw(frac, labels)  # frac.argmax(axis=0), 2.5x faster
-        _label_people_ground(frac, person, labels)
+        labels, person = self._labels(frame.truth_classes)
+        h, w = labels.shape
+        C = NUM_CLASSES
         # blob confusions: a region takes its confusion partner's label
         for _ in range(int(rng.poisson(cfg.noise_confusion_rate))):
             cy, cx = rng.integers(0, h), rng.integers(0, w)
@@ -168,7 +186,7 @@ class NoisySegmenter:
             n_lab, comp = cv2.connectedComponents(person.astype(np.uint8), connectivity=8)
             keep = np.asarray(rng.random(n_lab) >= cfg.noise_missed_person_rate)
             keep[0] = False
-            seen = keep[comp]
+            seen = keep[np.asarray(comp, dtype=np.intp)]
             if seen.any():
                 probs[seen] = P
         # false person blobs
