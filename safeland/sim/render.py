@@ -175,23 +175,25 @@ def _draw_people(
     T_cam_world = np.linalg.inv(T)
     R_T, t_cw = T_cam_world[:3, :3].T, T_cam_world[:3, 3]
     H, W = ids.shape
-    # the disc's bounding square, corners (-r,-r) (-r,r) (r,-r) (r,r) around the person
-    dx_m = np.array([-radius_m, -radius_m, radius_m, radius_m])
-    dy_m = np.array([-radius_m, radius_m, -radius_m, radius_m])
-    ring = np.zeros((4, 3))
-    for i, (px, py) in enumerate(pts):
-        if not (math.isfinite(px) and math.isfinite(py)):
-            continue
-        np.add(dx_m, px, out=ring[:, 0])
-        np.add(dy_m, py, out=ring[:, 1])
-        pc = ring @ R_T + t_cw
-        if (pc[:, 2] <= 1e-3).any():
-            continue
-        uv, _ = camera.project(pc)
-        u0 = max(int(math.floor(uv[:, 0].min())) - 1, 0)
-        u1 = min(int(math.ceil(uv[:, 0].max())) + 2, W)
-        v0 = max(int(math.floor(uv[:, 1].min())) - 1, 0)
-        v1 = min(int(math.ceil(uv[:, 1].max())) + 2, H)
+    # each disc's bounding square, corners (-r,-r) (-r,r) (r,-r) (r,r) around the person, for
+    # everyone in one product and one projection (most people are out of view)
+    n = pts.shape[0]
+    finite = np.isfinite(pts).all(axis=1)
+    at = np.where(finite[:, None], pts, 0.0)  # no arithmetic on a NaN or inf position
+    ring = np.zeros((n, 4, 3))
+    ring[:, :, 0] = np.array([-radius_m, -radius_m, radius_m, radius_m]) + at[:, :1]
+    ring[:, :, 1] = np.array([-radius_m, radius_m, -radius_m, radius_m]) + at[:, 1:]
+    pc = ring.reshape(-1, 3) @ R_T + t_cw
+    finite &= ~(pc[:, 2] <= 1e-3).reshape(n, 4).any(axis=1)  # and no corner behind the camera
+    uv = camera.project(pc)[0].reshape(n, 4, 2)
+    lo = np.where(finite[:, None], uv.min(axis=1), 0.0)
+    hi = np.where(finite[:, None], uv.max(axis=1), 0.0)
+    for i in np.flatnonzero(finite).tolist():
+        px, py = float(pts[i, 0]), float(pts[i, 1])
+        u0 = max(int(math.floor(lo[i, 0])) - 1, 0)
+        u1 = min(int(math.ceil(hi[i, 0])) + 2, W)
+        v0 = max(int(math.floor(lo[i, 1])) - 1, 0)
+        v1 = min(int(math.ceil(hi[i, 1])) + 2, H)
         if u1 <= u0 or v1 <= v0:
             continue
         if xy_of is not None:
