@@ -178,7 +178,7 @@ def _draw_people(
     # each disc's bounding square, corners (-r,-r) (-r,r) (r,-r) (r,r) around the person, for
     # everyone in one product and one projection (most people are out of view)
     n = pts.shape[0]
-    finite = np.isfinite(pts).all(axis=1)
+    finite = np.asarray(np.isfinite(pts).all(axis=1), dtype=np.bool_)
     at = np.where(finite[:, None], pts, 0.0)  # no arithmetic on a NaN or inf position
     ring = np.zeros((n, 4, 3))
     ring[:, :, 0] = np.array([-radius_m, -radius_m, radius_m, radius_m]) + at[:, :1]
