@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from safeland.core._kernels import _block_uniform  # the truth kernels' one-id-block test
+
 
 @njit(cache=True, nogil=True)
 def argmax_chw(values, out):
@@ -110,12 +112,15 @@ def take_rows(table, labels, out):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _uniform(ids, y0, x0, factor, v0):
-    for y in range(y0, y0 + factor):
-        for x in range(x0, x0 + factor):
-            if ids[y, x] != v0:
-                return False
-    return True
+def _first_max(cnt, n_classes):
+    """The first class of the largest count among cnt[:n_classes] (np.argmax's tie rule)."""
+    best = cnt[0]
+    arg = 0
+    for k in range(1, n_classes):
+        if cnt[k] > best:
+            best = cnt[k]
+            arg = k
+    return arg
 
 
 @njit(cache=True, nogil=True)
@@ -138,20 +143,14 @@ def block_labels(ids, factor, n_classes, person, labels, has_person):
         for c in range(w):
             x0 = c * factor
             v0 = ids[y0, x0]
-            if _uniform(ids, y0, x0, factor, v0):
+            if _block_uniform(ids, y0, x0, factor, v0):
                 labels[r, c] = v0 if v0 < n_classes else 0
                 has_person[r, c] = v0 == person
             else:
                 for y in range(y0, y0 + factor):
                     for x in range(x0, x0 + factor):
                         cnt[ids[y, x]] += 1
-                best = cnt[0]
-                arg = 0
-                for k in range(1, n_classes):
-                    if cnt[k] > best:
-                        best = cnt[k]
-                        arg = k
-                labels[r, c] = arg
+                labels[r, c] = _first_max(cnt, n_classes)
                 has_person[r, c] = cnt[person] > 0
                 for y in range(y0, y0 + factor):
                     for x in range(x0, x0 + factor):
@@ -173,12 +172,6 @@ def block_labels(ids, factor, n_classes, person, labels, has_person):
                         for x in range(x0, x0 + factor):
                             cnt[ids[y, x]] += 1
             cnt[person] = 0
-            best = cnt[0]
-            arg = 0
-            for k in range(1, n_classes):
-                if cnt[k] > best:
-                    best = cnt[k]
-                    arg = k
-            labels[r, c] = arg
+            labels[r, c] = _first_max(cnt, n_classes)
             cnt[:] = 0
     return n_person
