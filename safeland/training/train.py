@@ -75,6 +75,10 @@ class TrainConfig:
     #: a model folder (save_pretrained) of the same architecture to start from instead of a
     #: random initialisation; ignored when a checkpoint is resumed
     init: str = ""
+    #: draw each real crop from a dataset chosen uniformly (Aeroscapes, TU Graz, ...), then an
+    #: image of it, instead of an image chosen uniformly: 339 extra TU Graz frames would otherwise
+    #: make three crops in four TU Graz ones and starve the other source
+    balance_sources: bool = False
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -106,6 +110,7 @@ class _Sampler:
         *,
         rotate: bool = False,
         color_aug: bool = False,
+        balance_sources: bool = False,
     ) -> None:
         self.items = list(items)
         self.crop = crop_px
@@ -114,10 +119,25 @@ class _Sampler:
         self.rotate = rotate
         self.color_aug = color_aug
         self.person_px = [np.argwhere(it.labels == Cls.PERSON) for it in self.items]
+        #: the item indices of each dataset, when sources are balanced
+        self.groups: list[npt.NDArray[np.int64]] = []
+        if balance_sources:
+            by_src: dict[str, list[int]] = {}
+            for k, it in enumerate(self.items):
+                by_src.setdefault(dataset_of(it.name.split("/")[0]), []).append(k)
+            self.groups = [np.asarray(v, np.int64) for _, v in sorted(by_src.items())]
+
+    def pick(self) -> int:
+        """The index of the next image: uniform, or uniform within a uniformly chosen dataset."""
+        rng = self.rng
+        if self.groups:
+            g = self.groups[int(rng.integers(len(self.groups)))]
+            return int(g[int(rng.integers(len(g)))])
+        return int(rng.integers(len(self.items)))
 
     def sample(self) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8]]:
         rng = self.rng
-        i = int(rng.integers(len(self.items)))
+        i = self.pick()
         item = self.items[i]
         s = float(np.exp(rng.uniform(np.log(0.7), np.log(1.4))))
         img, lab = item.image, item.labels
@@ -309,6 +329,21 @@ def _load_init(model: Any, folder: str) -> None:
         ) from err
 
 
+def _history_entry(r: dict[str, Any]) -> dict[str, Any]:
+    """The held-out figures a training history keeps: mIoU, person, the landable classes."""
+    pc = r.get("per_class", {})
+    return {
+        "miou": r["miou"],
+        "person_iou": r["person_iou"],
+        "person_recall": r["person_recall"],
+        "grass_iou": pc.get("grass"),
+        "gravel_iou": pc.get("gravel"),
+        "safe_ground_iou": r.get("safe_ground_iou"),
+        "people_found_pct": r.get("person_instances", {}).get("recall"),
+        "sequences": {k: v["miou"] for k, v in r["sequences"].items()},
+    }
+
+
 def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, Any]:
     """Train (or resume) and write ``OUT/model`` (a model folder); returns the training record."""
     import torch
@@ -347,7 +382,9 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
         log(f"sim: {len(sim)} rendered training images")
     weights = class_weights([it.labels for it in real + sim], person_boost=cfg.person_boost)
     aug = {"rotate": cfg.rotate, "color_aug": cfg.color_aug}
-    real_s = _Sampler(real, cfg.crop_px, cfg.person_crop_p, rng, **aug)
+    real_s = _Sampler(
+        real, cfg.crop_px, cfg.person_crop_p, rng, balance_sources=cfg.balance_sources, **aug
+    )
     sim_s = _Sampler(sim, cfg.crop_px, cfg.person_crop_p, rng, **aug) if sim else None
 
     model = build_segformer(cfg.arch).to(device)
@@ -473,16 +510,14 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
                     "step": step,
                     "utc": time.strftime("%H:%M:%S", time.gmtime()),
                     "phase": cfg.extra.get("phase", ""),
-                    "miou": r["miou"],
-                    "person_iou": r["person_iou"],
-                    "person_recall": r["person_recall"],
-                    "sequences": {k: v["miou"] for k, v in r["sequences"].items()},
+                    **_history_entry(r),
                     "loss": round(loss_ema, 4),
                 }
             )
             bar.write(
                 f"  {elapsed_s / 60:.1f} min step {step}: held-out mIoU {r['miou']:.1f}, "
-                f"person IoU {r['person_iou']}, recall {r['person_recall']}"
+                f"person IoU {r['person_iou']}, recall {r['person_recall']}, "
+                f"grass IoU {r.get('per_class', {}).get('grass')}"
             )
             next_eval += cfg.eval_every_min * 60.0
         if time.perf_counter() - last_ckpt > cfg.checkpoint_every_s:
@@ -496,10 +531,7 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
             {
                 "minutes": round(elapsed_s / 60, 2),
                 "step": step,
-                "miou": final["miou"],
-                "person_iou": final["person_iou"],
-                "person_recall": final["person_recall"],
-                "sequences": {k: v["miou"] for k, v in final["sequences"].items()},
+                **_history_entry(final),
                 "loss": round(loss_ema or 0.0, 4),
                 "utc": time.strftime("%H:%M:%S", time.gmtime()),
                 "phase": cfg.extra.get("phase", ""),

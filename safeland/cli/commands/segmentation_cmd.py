@@ -48,6 +48,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--color-aug", action="store_true", help="hue / saturation jitter and occasional blur"
     )
     t.add_argument(
+        "--balance-sources",
+        action="store_true",
+        help="draw each real crop from a dataset chosen uniformly, then one of its images",
+    )
+    t.add_argument(
         "--until",
         metavar="HH:MM",
         help="stop at this UTC wall-clock time (next occurrence); the learning rate then decays "
@@ -153,6 +158,7 @@ def run_train(args: argparse.Namespace) -> int:
         threads=args.threads,
         rotate=args.rotate,
         color_aug=args.color_aug,
+        balance_sources=args.balance_sources,
         deadline_unix=_deadline(args.until) if args.until else 0.0,
         extra={"phase": args.phase} if args.phase else {},
         device=args.device,

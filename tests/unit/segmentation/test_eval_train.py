@@ -272,3 +272,26 @@ def test_holdout_split_is_by_sequence_and_refuses_unknown_names(
     # a typo would hold nothing out and score the model on its own training frames
     with pytest.raises(SegmentationError, match=r"--holdout graz_seq7: no such sequence in .*"):
         load_real(data, ("aeroscapes_seq7", "graz_seq7"))
+
+
+def test_balanced_sampler_draws_each_dataset_equally_often() -> None:
+    from safeland.segmentation.data import LabelledImage
+    from safeland.training.train import _Sampler
+
+    img = np.zeros((8, 8, 3), np.uint8)
+    lab = np.zeros((8, 8), np.uint8)
+    # nine TU Graz frames in two folders, one Aeroscapes frame
+    items = [LabelledImage(f"graz_extra/{i}", img, lab) for i in range(6)]
+    items += [LabelledImage(f"graz_seq5/{i}", img, lab) for i in range(3)]
+    items.append(LabelledImage("aeroscapes_seq2/0", img, lab))
+
+    def aeroscapes_share(balance: bool) -> float:
+        s = _Sampler(items, 8, 0.0, np.random.default_rng(4), balance_sources=balance)
+        picks = [s.pick() for _ in range(4000)]
+        return float(np.mean([items[k].name.startswith("aeroscapes") for k in picks]))
+
+    assert abs(aeroscapes_share(False) - 0.1) < 0.02  # one image in ten
+    assert abs(aeroscapes_share(True) - 0.5) < 0.03  # one dataset in two
+    # within a dataset every image is still drawn (both graz folders)
+    s = _Sampler(items, 8, 0.0, np.random.default_rng(5), balance_sources=True)
+    assert {s.pick() for _ in range(2000)} == set(range(len(items)))
