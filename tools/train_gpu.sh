@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # One GPU, at most 9 minutes: train a MiT-B0-sized SegFormer from scratch with mixed precision on
-# every real source under DATA (minus the held-out sequences, one per source), score it on the
+# every real source under DATA (minus the held-out sequences, one per source; each source drawn
+# equally often, --balance-sources), score it on the
 # held-out sequences, export ONNX, and check that every file in the output folder is <= 16 MB.
 #
 #   tools/train_gpu.sh [OUT]                      # on an H100 / H200 (defaults below)
@@ -75,7 +76,7 @@ start=$(date +%s)
 PYTHONUNBUFFERED=1 "$PY" -m safeland train-segmenter --device "$DEVICE" $AMP --arch "$ARCH" \
     --out "$OUT" --data "$DATA" --holdout "$HOLDOUT" --minutes "$MINUTES" \
     --max-steps "$MAX_STEPS" --batch "$BATCH" --crop "$CROP" --lr "$LR" --threads "$THREADS" \
-    --eval-every "$EVAL_EVERY" --color-aug --phase "gpu-$ARCH"
+    --eval-every "$EVAL_EVERY" --color-aug --balance-sources --phase "gpu-$ARCH"
 
 held=()
 IFS=, read -r -a seqs <<<"$HOLDOUT"
