@@ -329,10 +329,16 @@ def _load_init(model: Any, folder: str) -> None:
         ) from err
 
 
-def _history_entry(r: dict[str, Any]) -> dict[str, Any]:
-    """The held-out figures a training history keeps: mIoU, person, the landable classes."""
+def _history_entry(
+    r: dict[str, Any], *, elapsed_s: float, step: int, loss: float, phase: str
+) -> dict[str, Any]:
+    """One held-out score of a training history: when, mIoU, person, the landable classes."""
     pc = r.get("per_class", {})
     return {
+        "minutes": round(elapsed_s / 60, 2),
+        "step": step,
+        "utc": time.strftime("%H:%M:%S", time.gmtime()),
+        "phase": phase,
         "miou": r["miou"],
         "person_iou": r["person_iou"],
         "person_recall": r["person_recall"],
@@ -341,6 +347,7 @@ def _history_entry(r: dict[str, Any]) -> dict[str, Any]:
         "safe_ground_iou": r.get("safe_ground_iou"),
         "people_found_pct": r.get("person_instances", {}).get("recall"),
         "sequences": {k: v["miou"] for k, v in r["sequences"].items()},
+        "loss": round(loss, 4),
     }
 
 
@@ -415,6 +422,7 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
         _load_init(model, cfg.init)
         log(f"initialised from {cfg.init}")
 
+    phase = str(cfg.extra.get("phase", ""))
     wt = torch.from_numpy(weights).to(device)
     budget_s = cfg.minutes * 60.0
 
@@ -503,21 +511,14 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
         bar.update(min(round(elapsed_s), round(budget_s)) - bar.n)
         bar.set_postfix(step=step, loss=f"{loss_ema:.3f}", refresh=False)
         if elapsed_s >= next_eval and held:
-            r = holdout_eval()
-            history.append(
-                {
-                    "minutes": round(elapsed_s / 60, 2),
-                    "step": step,
-                    "utc": time.strftime("%H:%M:%S", time.gmtime()),
-                    "phase": cfg.extra.get("phase", ""),
-                    **_history_entry(r),
-                    "loss": round(loss_ema, 4),
-                }
+            h = _history_entry(
+                holdout_eval(), elapsed_s=elapsed_s, step=step, loss=loss_ema, phase=phase
             )
+            history.append(h)
             bar.write(
-                f"  {elapsed_s / 60:.1f} min step {step}: held-out mIoU {r['miou']:.1f}, "
-                f"person IoU {r['person_iou']}, recall {r['person_recall']}, "
-                f"grass IoU {r.get('per_class', {}).get('grass')}"
+                f"  {elapsed_s / 60:.1f} min step {step}: held-out mIoU {h['miou']:.1f}, "
+                f"person IoU {h['person_iou']}, recall {h['person_recall']}, "
+                f"grass IoU {h['grass_iou']}"
             )
             next_eval += cfg.eval_every_min * 60.0
         if time.perf_counter() - last_ckpt > cfg.checkpoint_every_s:
@@ -527,17 +528,10 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
     save_ckpt()
     final = holdout_eval() if held else {}
     if held:
-        history.append(
-            {
-                "minutes": round(elapsed_s / 60, 2),
-                "step": step,
-                **_history_entry(final),
-                "loss": round(loss_ema or 0.0, 4),
-                "utc": time.strftime("%H:%M:%S", time.gmtime()),
-                "phase": cfg.extra.get("phase", ""),
-                "final": True,
-            }
+        entry = _history_entry(
+            final, elapsed_s=elapsed_s, step=step, loss=loss_ema or 0.0, phase=phase
         )
+        history.append({**entry, "final": True})
     model.eval()
     folder = save_model_folder(model.cpu(), out / "model", prep)
     record = {
