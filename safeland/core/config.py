@@ -113,6 +113,11 @@ class MapConfig:
     evidence_threshold: float = 0.25
     #: rays meeting the ground farther than this multiple of AGL are not mapped (grazing rays)
     max_range_agl_factor: float = 4.0
+    #: nor are ground points farther than this from below the camera, metres (inf: no limit).
+    #: Fusing costs the footprint's area, which grows with the square of the height; 30 m
+    #: reaches past the corners of a 90-degree view from the search altitude (15 m: 18.8 m), so
+    #: it only trims the views from higher up, where no spot is landed on without descending
+    max_range_m: float = 30.0
 
     def __post_init__(self) -> None:
         _positive("map", "size_m", self.size_m)
@@ -120,6 +125,9 @@ class MapConfig:
         _fraction("map", "evidence_threshold", self.evidence_threshold, open_low=True)
         _positive("map", "max_range_agl_factor", self.max_range_agl_factor)
         _at_most("map", "max_range_agl_factor", self.max_range_agl_factor, 100.0)
+        r = self.max_range_m
+        if not (isinstance(r, (int, float)) and not math.isnan(r) and r >= 1.0):
+            raise ConfigError(f"map.max_range_m: must be a number >= 1 (or inf), got {r!r}")
         if self.cell_m < MIN_CELL_M:
             raise ConfigError(f"map.cell_m: must be at least {MIN_CELL_M} m, got {self.cell_m!r}")
         if self.size_m / self.cell_m < 8:
@@ -280,6 +288,10 @@ class SimConfig:
     physics_hz: float = 50.0
     #: start altitude above the ground, metres
     altitude_m: float = 50.0
+    #: the simulated camera's field of view across the image width, degrees ([camera] gives its
+    #: size, distortion and mount). 90 keeps the whole 3 m zone in view down to 4 m and the
+    #: guard ring (9 m) down to 12 m; at 60 someone can walk in unseen below 6.9 m
+    camera_hfov_deg: float = 90.0
     #: a trial that has not touched down by then fails
     max_time_s: float = 300.0
     scene: str = "industrial"
@@ -354,6 +366,12 @@ class SimConfig:
             _fraction("sim", n, getattr(self, n))
         if self.noise_peak + self.noise_floor > 1.0:
             raise ConfigError("sim.noise_floor: noise_peak + noise_floor must not exceed 1")
+        if not (
+            isinstance(self.camera_hfov_deg, (int, float)) and 0.0 < self.camera_hfov_deg < 179.0
+        ):
+            raise ConfigError(
+                f"sim.camera_hfov_deg: must be in (0, 179), got {self.camera_hfov_deg!r}"
+            )
         if self.scene not in ("industrial", "urban", "rural"):
             raise ConfigError(f"sim.scene: must be industrial, urban or rural, got {self.scene!r}")
         if self.physics_hz < self.telemetry_hz:

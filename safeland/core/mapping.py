@@ -329,11 +329,15 @@ class GroundMap:
             self._still_first[idx, :] = -1
 
     # -- projection + fusion ------------------------------------------------------------------
+    def _max_range_m(self, agl_m: float) -> float:
+        """How far from below the camera a ground point is still mapped, metres."""
+        return min(self.map_cfg.max_range_agl_factor * agl_m, self.map_cfg.max_range_m)
+
     def footprint_block(self, obs: Observation) -> tuple[int, int, int, int] | None:
         """Map-coordinate bounding box (r0, r1, c0, c1) of the footprint, clipped to the map."""
         if self.origin_ij is None:
             raise InvalidInputError("map: register before projecting")
-        max_range = self.map_cfg.max_range_agl_factor * obs.agl_m
+        max_range = self._max_range_m(obs.agl_m)
         xy = footprint_on_ground(obs.camera, obs.T_world_cam, obs.z_ground_m, max_range_m=max_range)
         i0, j0 = self.origin_ij
         c0 = int(math.floor(xy[:, 0].min() / self.cell_m)) - i0
@@ -382,7 +386,7 @@ class GroundMap:
         T_cam_world = np.linalg.inv(obs.T_world_cam)
         R = np.ascontiguousarray(T_cam_world[:3, :3])
         t = T_cam_world[:3, 3] + R[:, 2] * obs.z_ground_m
-        max_range = self.map_cfg.max_range_agl_factor * obs.agl_m
+        max_range = self._max_range_m(obs.agl_m)
         probs = np.ascontiguousarray(obs.probs, dtype=np.float32)
         C, h, w = probs.shape
         if self._lik.shape != (h, w, C):

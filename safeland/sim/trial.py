@@ -338,7 +338,9 @@ class ClosedLoop:
         if world is not None:
             self.scene = world.scene
         cc = self.config.camera
-        self.camera = PinholeCamera.from_hfov(cc.width_px, cc.height_px, cc.hfov_deg, cc.distortion)
+        self.camera = PinholeCamera.from_hfov(
+            cc.width_px, cc.height_px, sc.camera_hfov_deg, cc.distortion
+        )
         self.T_body_cam = T_body_cam_nadir(cc.mount_pitch_deg)
         self.vehicle = KinematicVehicle(
             (start_xy_m[0], start_xy_m[1], self.altitude_m),

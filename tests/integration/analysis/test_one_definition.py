@@ -36,9 +36,14 @@ FRAME_TOL_S = 2e-3
 
 
 def _config() -> SafelandConfig:
-    # the paper's tree (no guard ring), so that the seed's walkers enter the zone
+    # the paper's tree (no guard ring) and the earlier 60-degree simulated camera, so that the
+    # seed's walkers enter the zone (a wider view pre-empts them sooner)
     return config_from_dict(
-        {"camera": {"width_px": 320, "height_px": 240}, "behavior": {"guard_m": 0.0}}
+        {
+            "camera": {"width_px": 320, "height_px": 240},
+            "sim": {"camera_hfov_deg": 60.0},
+            "behavior": {"guard_m": 0.0},
+        }
     )
 
 

@@ -19,7 +19,15 @@ from safeland.sim.trial import ClosedLoop, TrialResult
 
 
 def _config(**behavior: float) -> SafelandConfig:
-    return config_from_dict({"camera": {"width_px": 320, "height_px": 240}, "behavior": behavior})
+    # the seeds' events (an intrusion, a reroute) were picked under the simulator's earlier
+    # 60-degree camera; these tests check the metrics agree, not what a wider view would see
+    return config_from_dict(
+        {
+            "camera": {"width_px": 320, "height_px": 240},
+            "sim": {"camera_hfov_deg": 60.0},
+            "behavior": behavior,
+        }
+    )
 
 
 class LowBlob:
@@ -140,7 +148,11 @@ def test_operator_pause_is_an_operator_action_not_an_intervention(tmp_path: Path
 
 def test_noisy_segmenter_false_positives_agree_with_the_truth_monitor(tmp_path: Path) -> None:
     cfg = config_from_dict(
-        {"camera": {"width_px": 320, "height_px": 240}, "sim": {"noise_false_person_rate": 0.3}}
+        {
+            "camera": {"width_px": 320, "height_px": 240},
+            # seed 3's false alarm was found under the earlier 60-degree simulated camera
+            "sim": {"noise_false_person_rate": 0.3, "camera_hfov_deg": 60.0},
+        }
     )
     path = tmp_path / "noisy.mcap"
     with Recorder(path) as rec:

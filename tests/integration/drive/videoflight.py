@@ -37,7 +37,10 @@ FPS = 10
 
 def small_config() -> SafelandConfig:
     cfg = SafelandConfig()
-    return replace(cfg, camera=replace(cfg.camera, width_px=160, height_px=120))
+    # the configured camera is the one that filmed the video: the simulator's lens, here the
+    # 60 degrees it had when these flights' sync and decision timings were checked
+    camera = replace(cfg.camera, width_px=160, height_px=120, hfov_deg=60.0)
+    return replace(cfg, camera=camera, sim=replace(cfg.sim, camera_hfov_deg=60.0))
 
 
 class ColourSegmenter:

@@ -54,9 +54,14 @@ def make_loop(
     perception_hz: float = 10.0,
     config: SafelandConfig | None = None,
 ) -> ClosedLoop:
-    """A closed loop over a hand-made world, heading east, with scripted people."""
+    """A closed loop over a hand-made world, heading east, with scripted people.
+
+    The scenes (fields, where people stand, at which height they are in view) are laid out for
+    a 60-degree camera, the simulator's before 25 Dec; its 90 degrees would see both fields and
+    the people from the start, which is not what these tests are about."""
+    cfg = (config or SafelandConfig()).with_overrides({"sim.camera_hfov_deg": 60.0})
     return ClosedLoop(
-        config,
+        cfg,
         world=field_world(fields if fields is not None else TWO_FIELDS),
         crowd=scripted_crowd(people),
         altitude_m=altitude_m,
