@@ -22,6 +22,10 @@ SAFELAND = [sys.executable, "-m", "safeland"]
         ({"map": {"size_m": 1001.0}}, "map.size_m"),  # 4004 cells at 0.25 m
         ({"map": {"size_m": 1e300}}, "map.size_m"),
         ({"map": {"max_range_agl_factor": 1e9}}, "map.max_range_agl_factor"),
+        ({"map": {"max_range_m": 0.0}}, "map.max_range_m"),
+        ({"map": {"max_range_m": float("nan")}}, "map.max_range_m"),
+        ({"sim": {"camera_hfov_deg": 180.0}}, "sim.camera_hfov_deg"),
+        ({"sim": {"camera_hfov_deg": float("nan")}}, "sim.camera_hfov_deg"),
         ({"camera": {"width_px": 100_000}}, "camera.width_px"),
         ({"camera": {"distortion": [0.0, 0.0, 0.0, 0.0, float("nan")]}}, "camera.distortion"),
         ({"camera": {"mount_pitch_deg": 400.0}}, "camera.mount_pitch_deg"),

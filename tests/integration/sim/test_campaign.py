@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -11,7 +12,7 @@ import pytest
 
 from safeland.analysis.results import CampaignResults, TrialRecord
 from safeland.core.config import SafelandConfig
-from safeland.sim.campaign import plan_trials, run_campaign
+from safeland.sim.campaign import plan_trials, run_campaign, run_spec
 
 #: smaller worlds and lower starts keep the suite fast; the method is the same
 FAST = SafelandConfig().with_overrides({"sim.world_size_m": 150.0})
@@ -222,3 +223,18 @@ def test_trial_result_counts_are_consistent() -> None:
         1 for it in intr if it["latency_s"] is not None and not it["preempted"]
     )
     assert r.late_intrusions == sum(1 for it in intr if it["late"])
+
+
+def test_the_90_degree_camera_sees_the_walker_that_the_60_degree_one_landed_beside() -> None:
+    """Seed 420 of the 1000-trial `--seed 0` campaign: a wanderer, last seen 11 m from the spot
+    at 18 m up, walks in out of a 60-degree view and is 2.96 m from the spot at the commit. The
+    simulator's 90-degree camera sees them in time to keep the zone clear."""
+    spec = plan_trials(421, seed=0)[420]
+    assert (spec.seed, spec.scene, spec.people) == (420, "industrial", 8)
+    narrow = run_spec(
+        spec, dataclasses.asdict(SafelandConfig().with_overrides({"sim.camera_hfov_deg": 60.0}))
+    )
+    wide = run_spec(spec, dataclasses.asdict(SafelandConfig()))
+    assert narrow["outcome"] == "unsafe" and narrow["false_negatives_unobserved"] >= 1
+    assert wide["outcome"] == "landed" and not wide["unsafe_landing"]
+    assert wide["landing"]["people_in_zone"] == [] and wide["false_negatives"] == 0

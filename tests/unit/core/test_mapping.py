@@ -289,6 +289,26 @@ def test_compiled_map_equals_the_eager_reference(steps):
     np.testing.assert_array_equal(got[clear], expected[clear])
 
 
+def test_nothing_farther_than_max_range_m_from_below_the_camera_is_mapped():
+    """`map.max_range_m` trims a high view to a disc; without it the whole footprint is mapped."""
+    obs = constant_obs(one_hot(Cls.GRASS), x=0.3, y=-0.2, agl=40.0, w=64, h=48)  # 46 x 35 m
+
+    def observed_radii(max_range_m: float) -> np.ndarray:
+        g = GroundMap(MapConfig(size_m=60.0, cell_m=0.5, max_range_m=max_range_m), FusionConfig())
+        g.update(obs, (0.3, -0.2), 0)
+        snap = g.snapshot()
+        rows, cols = np.nonzero(snap.observed)
+        xy = np.array([snap.center_of(r, c) for r, c in zip(rows, cols)])
+        assert (snap.classes[rows, cols] == Cls.GRASS).all()
+        return np.hypot(xy[:, 0] - 0.3, xy[:, 1] + 0.2)
+
+    full, trimmed = observed_radii(float("inf")), observed_radii(15.0)
+    assert full.max() > 25.0  # the corners of the footprint
+    assert trimmed.max() <= 15.0 + 0.5
+    # inside the disc the same cells as without the limit
+    assert (full <= 14.0).sum() == (trimmed <= 14.0).sum()
+
+
 def test_footprint_mask_matches_a_reference_projection():
     g = small_map(40.0, 0.25)
     obs = constant_obs(one_hot(Cls.GRASS), x=1.3, y=-0.7, agl=9.0, w=64, h=48)
