@@ -166,22 +166,31 @@ def test_click_map_selects_spot(demo: DemoApp, new_page: Any) -> None:
     page = new_page()
     open_page_3d(page, demo.station.url)  # the pick is a click in the 3D view
     unlock(page, demo)
-    flying(page)
-    button(page, "Pick spot on map").click()
-    button(page, "Click the map…").wait_for(timeout=10_000)
-    box = page.locator("canvas[data-engine]").first.bounding_box()
-    assert box is not None
-    # the initial view looks at the start area; the lower middle of the canvas is ground
-    page.mouse.click(box["x"] + box["width"] * 0.4, box["y"] + box["height"] * 0.65)
-    t_end = time.monotonic() + 10
-    while not any(
-        line.kind == "operator" and line.data.get("command") == "SelectSpot"
-        for line in demo.session.operator_log
-    ):
-        if time.monotonic() > t_end:
-            ops = [f"{line.kind}: {line.text}" for line in demo.session.operator_log[-4:]]
-            pytest.fail(f"no SelectSpot command (phase {phase(page)}); operator log: {ops}")
-        time.sleep(0.1)
+
+    def pick() -> bool:
+        """Pick a point; False when the flight ended before the pick arrived (a loaded machine:
+        the 90-degree simulated camera lands the demo in about 40 s of flight)."""
+        flying(page)
+        seen = len(demo.session.operator_log)
+        button(page, "Pick spot on map").click()
+        button(page, "Click the map…").wait_for(timeout=10_000)
+        box = page.locator("canvas[data-engine]").first.bounding_box()
+        assert box is not None
+        # the initial view looks at the start area; the lower middle of the canvas is ground
+        page.mouse.click(box["x"] + box["width"] * 0.4, box["y"] + box["height"] * 0.65)
+        t_end = time.monotonic() + 10
+        while True:
+            new = demo.session.operator_log[seen:]
+            if any(ln.kind == "operator" and ln.data.get("command") == "SelectSpot" for ln in new):
+                return True
+            if any(ln.kind == "ignored" and "the flight is over" in ln.text for ln in new):
+                return False
+            if time.monotonic() > t_end:
+                ops = [f"{line.kind}: {line.text}" for line in demo.session.operator_log[-4:]]
+                pytest.fail(f"no SelectSpot command (phase {phase(page)}); operator log: {ops}")
+            time.sleep(0.1)
+
+    assert any(pick() for _ in range(3)), "every pick came after the flight had landed"
 
     # the tree answers the override: accepted or rejected with a reason
     def answered() -> bool:
