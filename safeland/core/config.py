@@ -30,6 +30,7 @@ __all__ = [
     "MapConfig",
     "SafelandConfig",
     "SegmentationConfig",
+    "SIM_CAMERA_HFOV_DEG",
     "SimConfig",
     "SpotsConfig",
     "load_config",
@@ -43,11 +44,21 @@ def _positive(section: str, name: str, value: float) -> None:
         raise ConfigError(f"{section}.{name}: must be a positive number, got {value!r}")
 
 
+def _fov_deg(section: str, name: str, value: float) -> None:
+    """A pinhole field of view in degrees: open interval (0, 179)."""
+    if not (isinstance(value, (int, float)) and 0.0 < value < 179.0):
+        raise ConfigError(f"{section}.{name}: must be in (0, 179), got {value!r}")
+
+
 def _at_most(section: str, name: str, value: float, limit: float, unit: str = "") -> None:
     """An upper bound that keeps allocations and loops sane (values are checked positive first)."""
     if value > limit:
         raise ConfigError(f"{section}.{name}: must be at most {limit:g}{unit}, got {value!r}")
 
+
+#: the simulated camera's field of view across the width (`SimConfig.camera_hfov_deg`, and the
+#: `sim:` camera's when its URI names none), degrees
+SIM_CAMERA_HFOV_DEG = 90.0
 
 #: the map's side in cells at most (the map holds side x side x classes float32 values)
 MAX_MAP_CELLS = 4000
@@ -90,8 +101,7 @@ class CameraConfig:
             if not (isinstance(v, int) and v > 0):
                 raise ConfigError(f"camera.{n}: must be a positive integer, got {v!r}")
             _at_most("camera", n, v, 8192, " px")
-        if not (0.0 < self.hfov_deg < 179.0):
-            raise ConfigError(f"camera.hfov_deg: must be in (0, 179), got {self.hfov_deg!r}")
+        _fov_deg("camera", "hfov_deg", self.hfov_deg)
         if len(self.distortion) != 5:
             raise ConfigError("camera.distortion: needs 5 plumb_bob coefficients k1 k2 p1 p2 k3")
         for k in self.distortion:
@@ -291,7 +301,7 @@ class SimConfig:
     #: the simulated camera's field of view across the image width, degrees ([camera] gives its
     #: size, distortion and mount). 90 keeps the whole 3 m zone in view down to 4 m and the
     #: guard ring (9 m) down to 12 m; at 60 someone can walk in unseen below 6.9 m
-    camera_hfov_deg: float = 90.0
+    camera_hfov_deg: float = SIM_CAMERA_HFOV_DEG
     #: a trial that has not touched down by then fails
     max_time_s: float = 300.0
     scene: str = "industrial"
@@ -366,12 +376,7 @@ class SimConfig:
             _fraction("sim", n, getattr(self, n))
         if self.noise_peak + self.noise_floor > 1.0:
             raise ConfigError("sim.noise_floor: noise_peak + noise_floor must not exceed 1")
-        if not (
-            isinstance(self.camera_hfov_deg, (int, float)) and 0.0 < self.camera_hfov_deg < 179.0
-        ):
-            raise ConfigError(
-                f"sim.camera_hfov_deg: must be in (0, 179), got {self.camera_hfov_deg!r}"
-            )
+        _fov_deg("sim", "camera_hfov_deg", self.camera_hfov_deg)
         if self.scene not in ("industrial", "urban", "rural"):
             raise ConfigError(f"sim.scene: must be industrial, urban or rural, got {self.scene!r}")
         if self.physics_hz < self.telemetry_hz:

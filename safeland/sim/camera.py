@@ -3,7 +3,8 @@
 `sim:` (optionally `sim:seed=3,scene=urban,fps=10,width=640,height=480,hfov=60,noise=3`) renders
 the world from the live pose with the people the simulated vehicle reports. The world's seed and
 scene default to what the simulated vehicle announces, the field of view to the simulator's
-(`sim.camera_hfov_deg`, 90 degrees). Registered with
+default (90 degrees; `hfov=` changes it, `[sim]` does not: the scheme gets only `[camera]`).
+Registered with
 `safeland.camera.source.register_scheme` when `safeland.sim` is imported.
 """
 
@@ -21,7 +22,7 @@ import numpy.typing as npt
 
 from safeland.camera.source import CameraFrame, CameraSource, _ThreadedSource
 from safeland.core.camera import PinholeCamera
-from safeland.core.config import CameraConfig, SimConfig
+from safeland.core.config import SIM_CAMERA_HFOV_DEG, CameraConfig
 from safeland.core.errors import InvalidInputError
 from safeland.core.geometry import T_body_cam_nadir
 from safeland.mavlink.link import MavlinkLink
@@ -108,8 +109,8 @@ class SimCamera(_ThreadedSource):
         cfg = config or CameraConfig()
         w = self.spec.width_px or cfg.width_px
         h = self.spec.height_px or cfg.height_px
-        # the simulator's lens unless the URI names one ([camera] gives size and distortion)
-        hfov_deg = self.spec.hfov_deg or SimConfig().camera_hfov_deg
+        # the simulator's default lens unless the URI names one ([camera]: size, distortion)
+        hfov_deg = self.spec.hfov_deg or SIM_CAMERA_HFOV_DEG
         self.camera = PinholeCamera.from_hfov(w, h, hfov_deg, tuple(cfg.distortion))
         self.T_body_cam = (
             T_body_cam if T_body_cam is not None else T_body_cam_nadir(cfg.mount_pitch_deg)
