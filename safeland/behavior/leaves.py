@@ -14,12 +14,12 @@ from __future__ import annotations
 
 import math
 import queue
-from collections.abc import Iterator
 from typing import Any, ClassVar
 
 import py_trees
 from py_trees.common import Access, Status
 
+from safeland.behavior.blackboard import attach_key_client
 from safeland.behavior.choice import choose
 from safeland.behavior.state import (
     FIRST_LEG_M,
@@ -32,6 +32,7 @@ from safeland.behavior.state import (
     xyz_m,
     z_ground_m,
 )
+from safeland.behavior.ticking import GatedDecorator
 from safeland.core.classes import CLASS_NAMES, UNKNOWN
 from safeland.core.decision import Command, CommandKind, Event, Phase
 from safeland.core.events import ABORT, PAUSE, REROUTE
@@ -94,7 +95,7 @@ class Leaf(py_trees.behaviour.Behaviour):
     def __init__(self, name: str, *, namespace: str, settings: Settings) -> None:
         super().__init__(name)
         self.settings = settings
-        self.blackboard = self.attach_blackboard_client(name=name, namespace=namespace)
+        self.blackboard = attach_key_client(self, name=name, namespace=namespace)
         _register(self.blackboard, self.reads, self.writes)
 
 
@@ -360,7 +361,7 @@ class CheckZone(Leaf):
         return Status.SUCCESS
 
 
-class PauseBudget(py_trees.decorators.Decorator):
+class PauseBudget(GatedDecorator):
     """A timeout on the pause at one spot (`behavior.pause_s`, in frame time, over all pauses
     there): FAILURE without ticking the child once the budget is spent and this frame did not
     clear the zone; else the child's status."""
@@ -370,7 +371,7 @@ class PauseBudget(py_trees.decorators.Decorator):
     ) -> None:
         super().__init__(name=name, child=child)
         self.settings = settings
-        self.blackboard = self.attach_blackboard_client(name=name, namespace=namespace)
+        self.blackboard = attach_key_client(self, name=name, namespace=namespace)
         _register(self.blackboard, ("inp", "pause", "zone_check"), ())
 
     def spent(self) -> bool:
@@ -381,12 +382,8 @@ class PauseBudget(py_trees.decorators.Decorator):
         zc: ZoneCheck | None = bb.zone_check
         return not (zc is not None and not blocked(zc))  # cleared on this very frame: resume
 
-    def tick(self) -> Iterator[py_trees.behaviour.Behaviour]:
-        if self.spent():
-            self.stop(Status.FAILURE)
-            yield self
-        else:
-            yield from super().tick()
+    def gate(self) -> bool:
+        return not self.spent()
 
     def update(self) -> Status:
         return self.decorated.status

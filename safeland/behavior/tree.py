@@ -54,7 +54,9 @@ from py_trees.behaviour import Behaviour
 from py_trees.common import Access, Status
 
 from safeland.behavior import leaves as lv
+from safeland.behavior.blackboard import KeyClient
 from safeland.behavior.state import MEMORY, PER_TICK, FlightView, Settings
+from safeland.behavior.ticking import compile_tick
 from safeland.core.config import SafelandConfig
 from safeland.core.decision import Phase
 from safeland.core.operator import OperatorCommand
@@ -63,6 +65,8 @@ from safeland.core.pipeline import BehaviorInput, BehaviorOutput, ZoneChecker
 __all__ = ["LandingTree", "build_tree"]
 
 _ids = itertools.count()
+#: a Status's text (`status.value`, looked up: an Enum's `.value` costs a descriptor call)
+_STATUS_TEXT = {s: s.value for s in Status}
 #: a node's phase while it runs, and once it succeeded
 PhaseMap = dict[Behaviour, tuple[Phase, Phase]]
 
@@ -233,15 +237,25 @@ def _guard(
     keys: tuple[str, ...],
     test: Callable[..., bool],
 ) -> py_trees.decorators.EternalGuard:
-    """py_trees' EternalGuard over this tree's keys (read access): `test(*values)`."""
+    """py_trees' EternalGuard over this tree's keys (read access): `test(*values)`.
+
+    The guard registers the keys on its own client (py_trees' introspection shows them); the
+    condition reads them through a `KeyClient` of the guard's (cheaper per tick).
+    """
     full = [f"{namespace}/{k}" for k in keys]
 
-    def condition(blackboard: py_trees.blackboard.Client) -> bool:
-        return bool(test(*(blackboard.get(k) for k in full)))
+    reader = KeyClient(name=f"{name} (condition)", namespace=namespace)
+    for key in keys:
+        reader.register_key(key=key, access=Access.READ)
 
-    return py_trees.decorators.EternalGuard(
+    def condition() -> bool:
+        return bool(test(*(getattr(reader, k) for k in keys)))
+
+    guard = py_trees.decorators.EternalGuard(
         name=name, child=child, condition=condition, blackboard_keys=full
     )
+    guard.blackboards.append(reader)  # released with the tree's other clients
+    return guard
 
 
 class LandingTree:
@@ -268,13 +282,16 @@ class LandingTree:
         self.commands: queue.Queue[OperatorCommand] = queue.Queue()
         self.namespace = f"/safeland/tree_{next(_ids)}_{id(self):x}"
         #: the tree's own client: writes the per-tick inputs, resets the outputs, reads them back
-        self.blackboard = py_trees.blackboard.Client(name="LandingTree", namespace=self.namespace)
+        self.blackboard = KeyClient(name="LandingTree", namespace=self.namespace)
         for key, initial in {**MEMORY, **PER_TICK}.items():
             self.blackboard.register_key(key=key, access=Access.WRITE)
             self.blackboard.set(key, initial())
         self.root, self._phases = build_tree(self.namespace, self.settings)
         py_trees.trees.setup(self.root, commands=self.commands)
         self._nodes = tuple(_preorder(self.root))
+        self._names = tuple(n.name for n in self._nodes)
+        #: `root.tick_once()` without py_trees' generators (safeland.behavior.ticking)
+        self._tick_root = compile_tick(self.root)
         clients = [self.blackboard, *(c for n in self._nodes for c in n.blackboards)]
         self._finalizer = weakref.finalize(self, _release, clients)
         self._view = FlightView(self.blackboard)
@@ -297,14 +314,14 @@ class LandingTree:
         bb = self.blackboard
         bb.inp, bb.zone, bb.zone_check = inp, zone, None
         bb.command, bb.events = PER_TICK["command"](), []
-        self.root.tick_once()
+        self._tick_root()
         phase = _phase_of(self.root, self._phases)
         bb.phase = phase
         out = BehaviorOutput(
             phase=phase,
             command=bb.command,
             selected=bb.target.spot,
-            tree_status=tuple((n.name, n.status.value) for n in self._nodes),
+            tree_status=tuple(zip(self._names, [_STATUS_TEXT[n.status] for n in self._nodes])),
             events=tuple(bb.events),
         )
         bb.inp, bb.zone, bb.zone_check = None, None, None
