@@ -65,8 +65,6 @@ from safeland.core.pipeline import BehaviorInput, BehaviorOutput, ZoneChecker
 __all__ = ["LandingTree", "build_tree"]
 
 _ids = itertools.count()
-#: a Status's text (`status.value`, looked up: an Enum's `.value` costs a descriptor call)
-_STATUS_TEXT = {s: s.value for s in Status}
 #: a node's phase while it runs, and once it succeeded
 PhaseMap = dict[Behaviour, tuple[Phase, Phase]]
 
@@ -317,11 +315,12 @@ class LandingTree:
         self._tick_root()
         phase = _phase_of(self.root, self._phases)
         bb.phase = phase
+        # `_value_` is the Enum member's stored value (`.value` goes through a descriptor)
         out = BehaviorOutput(
             phase=phase,
             command=bb.command,
             selected=bb.target.spot,
-            tree_status=tuple(zip(self._names, [_STATUS_TEXT[n.status] for n in self._nodes])),
+            tree_status=tuple(zip(self._names, [n.status._value_ for n in self._nodes])),
             events=tuple(bb.events),
         )
         bb.inp, bb.zone, bb.zone_check = None, None, None
