@@ -208,8 +208,41 @@ def in_zone(
     if people_xy_m is None or people_xy_m.size == 0:
         return np.zeros(0, dtype=bool)
     xy = np.asarray(people_xy_m, dtype=np.float64).reshape(-1, 2)
+    return np.array(_in_zone_flags(xy, spot_xy_m, r_m), dtype=bool)
+
+
+#: relative band of squared distances around r^2 that `_in_zone_flags` leaves to np.hypot: far
+#: wider than the few ulps between dx*dx + dy*dy and hypot(dx, dy)^2
+_HYPOT_BAND = 1e-9
+
+
+def _in_zone_flags(xy: XY, spot_xy_m: tuple[float, float], r_m: float) -> list[bool]:
+    """`in_zone` of (K, 2) people as a list, decided the way np.hypot(dx, dy) <= r decides.
+
+    Python floats for the few people of a step (numpy's per-call cost dominates): a squared
+    distance clearly below or above r^2 decides alone; one within `_HYPOT_BAND` of it (and any
+    NaN, or an r out of the normal range) is decided by numpy's hypot itself, so the flags are
+    always those of the array expression.
+    """
+    sx, sy = float(spot_xy_m[0]), float(spot_xy_m[1])
+    r = float(r_m)
+    flags: list[bool] = []
+    if 1e-100 < r < 1e100:
+        r2 = r * r
+        below, above = r2 * (1.0 - _HYPOT_BAND), r2 * (1.0 + _HYPOT_BAND)
+        for x, y in xy.tolist():
+            dx, dy = x - sx, y - sy
+            q = dx * dx + dy * dy
+            if q < below:
+                flags.append(True)
+            elif q > above:
+                flags.append(False)
+            else:
+                break
+        else:
+            return flags
     d = np.hypot(xy[:, 0] - spot_xy_m[0], xy[:, 1] - spot_xy_m[1])
-    return d <= r_m
+    return (d <= r_m).tolist()
 
 
 def entry_time_s(t0_s: float, d0_m: float, t1_s: float, d1_m: float, r_m: float) -> float:
@@ -365,7 +398,7 @@ class IntrusionTracker:
             self._close_all(t_s)
             self._spot = spot_xy_m
         if spot_xy_m is not None:
-            inside = self.inside(xy, spot_xy_m)
+            inside = _in_zone_flags(xy, spot_xy_m, self.r_safe_m)
             for i, ins in enumerate(inside):
                 if ins and i not in self._open:
                     t_enter = t_s
@@ -397,7 +430,7 @@ class IntrusionTracker:
                     self._all.append(it)
                 elif not ins and i in self._open:
                     self._change(self._open.pop(i), t_exit_s=t_s)
-            for i in [i for i in self._open if i >= inside.size]:  # no longer in the truth list
+            for i in [i for i in self._open if i >= len(inside)]:  # no longer in the truth list
                 self._change(self._open.pop(i), t_exit_s=t_s)
         self._prev_t, self._prev_xy = t_s, xy
         self._prev_state = (phase, paused, committed, agl_m)

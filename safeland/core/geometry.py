@@ -38,11 +38,12 @@ FloatArray = npt.NDArray[np.float64]
 R_ENU_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 #: Maps FLU vectors to FRD vectors (and back).
 R_FRD_FLU = np.diag([1.0, -1.0, -1.0])
+_EYE4 = np.eye(4)
 
 
 def make_T(R: npt.ArrayLike, t: npt.ArrayLike) -> FloatArray:
     """A 4x4 homogeneous transform from a rotation and a translation."""
-    T = np.eye(4)
+    T = _EYE4.copy()  # (np.eye's own cost is several copies')
     T[:3, :3] = np.asarray(R, dtype=np.float64)
     T[:3, 3] = np.asarray(t, dtype=np.float64).ravel()
     return T
@@ -106,10 +107,13 @@ def rot_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> FloatAr
     cr, sr = math.cos(roll_rad), math.sin(roll_rad)
     cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
     cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
-    Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1.0]])
-    Ry = np.array([[cp, 0, sp], [0, 1.0, 0], [-sp, 0, cp]])
-    Rx = np.array([[1.0, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    return Rz @ Ry @ Rx
+    # flat arrays and ndarray.dot: the same matrices and BLAS products as nested lists and @,
+    # at half the call cost (this runs for every telemetry tick)
+    Rz = np.array((cy, -sy, 0.0, sy, cy, 0.0, 0.0, 0.0, 1.0)).reshape(3, 3)
+    Ry = np.array((cp, 0.0, sp, 0.0, 1.0, 0.0, -sp, 0.0, cp)).reshape(3, 3)
+    Rx = np.array((1.0, 0.0, 0.0, 0.0, cr, -sr, 0.0, sr, cr)).reshape(3, 3)
+    R: FloatArray = Rz.dot(Ry).dot(Rx)
+    return R
 
 
 def yaw_from_rot(R: npt.ArrayLike) -> float:
@@ -156,15 +160,49 @@ _EYE3 = np.eye(3)
 def validate_pose(T_world_body: npt.ArrayLike, agl_m: float) -> None:
     """Raise `InvalidInputError` for a NaN or non-rigid pose or an AGL that is not positive."""
     T = np.asarray(T_world_body, dtype=np.float64)
-    if T.shape != (4, 4) or not np.isfinite(T).all():
+    if T.shape != (4, 4):
         raise InvalidInputError("pose: T_world_body must be a finite 4x4 transform")
-    R = T[:3, :3]
-    # the allclose test written out (T is finite here): allclose's generic path costs ~10x more
-    # and this runs for every physics step
-    orthonormal = bool((np.abs(R @ R.T - _EYE3) <= _ORTHONORMAL_TOL).all())
-    if not orthonormal or abs(np.linalg.det(R) - 1.0) > 1e-4:
-        raise InvalidInputError("pose: rotation of T_world_body is not orthonormal")
+    if not _clearly_rigid(T.tolist()):
+        # the exact tests: what they decide is what `_clearly_rigid` only shortcuts
+        if not np.isfinite(T).all():
+            raise InvalidInputError("pose: T_world_body must be a finite 4x4 transform")
+        R = T[:3, :3]
+        # the allclose test written out (T is finite here): allclose's generic path costs ~10x
+        # more and this runs for every telemetry tick
+        orthonormal = bool((np.abs(R @ R.T - _EYE3) <= _ORTHONORMAL_TOL).all())
+        if not orthonormal or abs(np.linalg.det(R) - 1.0) > 1e-4:
+            raise InvalidInputError("pose: rotation of T_world_body is not orthonormal")
     validate_agl(agl_m)
+
+
+def _clearly_rigid(T: list[list[float]]) -> bool:
+    """True when a 4x4 pose (as lists) is finite and its rotation passes `validate_pose`'s
+    orthonormality and determinant tests with half their tolerance to spare.
+
+    Python floats (numpy's per-call cost dominates a 3x3): this R R^T and det differ from
+    numpy's by a few ulps of 1, far less than the spare 5e-5, so True means numpy's tests pass
+    too; False (also for NaN / inf, which make the sum non-finite) leaves the decision to them.
+    """
+    r0, r1, r2 = T[0][:3], T[1][:3], T[2][:3]
+    if not math.isfinite(sum(T[0]) + sum(T[1]) + sum(T[2]) + sum(T[3])):
+        return False
+    spare = 0.5e-4
+    for a, b, eye in (
+        (r0, r0, 1.0),
+        (r1, r1, 1.0),
+        (r2, r2, 1.0),
+        (r0, r1, 0.0),
+        (r0, r2, 0.0),
+        (r1, r2, 0.0),
+    ):
+        if not abs(a[0] * b[0] + a[1] * b[1] + a[2] * b[2] - eye) <= spare:
+            return False
+    det = (
+        r0[0] * (r1[1] * r2[2] - r1[2] * r2[1])
+        - r0[1] * (r1[0] * r2[2] - r1[2] * r2[0])
+        + r0[2] * (r1[0] * r2[1] - r1[1] * r2[0])
+    )
+    return abs(det - 1.0) <= spare
 
 
 def validate_agl(agl_m: float) -> None:

@@ -210,14 +210,21 @@ class Crowd:
 
     # -- everyone else -----------------------------------------------------------------------
     def _walk(self, p: Person, target: npt.NDArray[np.float64], speed: float, dt: float) -> bool:
-        """Move towards target; True on arrival."""
-        d = target - p.pos
-        n = float(np.linalg.norm(d))
-        step = speed * dt
-        if n <= step:
+        """Move towards target; True on arrival.
+
+        In Python floats (numpy's per-call cost dominates 2-vectors; the same IEEE operations, and
+        the distance is sqrt(dx*dx + dy*dy) in that order, as numpy's norm gives it).
+        """
+        x_m, y_m = p.pos.tolist()
+        tx_m, ty_m = target.tolist()
+        dx_m, dy_m = tx_m - x_m, ty_m - y_m
+        dist_m = math.sqrt(dx_m * dx_m + dy_m * dy_m)
+        step_m = speed * dt
+        if dist_m <= step_m:
             p.pos = target.copy()
             return True
-        p.pos = p.pos + d * (step / n)
+        k = step_m / dist_m
+        p.pos = np.array((x_m + dx_m * k, y_m + dy_m * k))
         return False
 
     def _wander(self, p: Person, dt: float, t_s: float) -> None:

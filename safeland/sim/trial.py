@@ -433,10 +433,14 @@ class ClosedLoop:
         return self.vehicle.telemetry()
 
     def _physics(self) -> None:
-        dt_s = self.dt_ns / _NS
-        self.vehicle.step(dt_s)
-        self.t_ns += self.dt_ns
+        dt_ns = self.dt_ns
+        dt_s = dt_ns / _NS
+        vehicle = self.vehicle
+        vehicle.step(dt_s)
+        self.t_ns += dt_ns
         self._physics_steps += 1
+        t_s = self.t_ns / _NS
+        agl_m = vehicle.agl_m
         last = self.last
         spot = None
         descending = False
@@ -445,17 +449,16 @@ class ClosedLoop:
             descending = last.phase in (Phase.DESCEND, Phase.PAUSED)
         self.crowd.step(
             dt_s,
-            self.t_s,
+            t_s,
             zone_xy_m=spot,
             descending=descending,
-            agl_m=self.vehicle.agl_m,
+            agl_m=agl_m,
             descent_speed_m_s=self.config.sim.max_v_speed_m_s,
         )
         if last is not None:
-            self._phase_ns[last.phase.value] = self._phase_ns.get(last.phase.value, 0) + self.dt_ns
-            self.monitor.update(
-                self.t_s, self.crowd.xy_m, last, self.vehicle.agl_m, self.tree.state.committed
-            )
+            phase = last.phase.value
+            self._phase_ns[phase] = self._phase_ns.get(phase, 0) + dt_ns
+            self.monitor.update(t_s, self.crowd.xy_m, last, agl_m, self.tree.state.committed)
 
     def _apply(self, d: Decision) -> None:
         self.last = d
@@ -466,7 +469,8 @@ class ClosedLoop:
         if people_xy.size == 0:
             return np.zeros(0, dtype=bool)
         T_cam_world = np.linalg.inv(T_world_cam)
-        pts = np.c_[people_xy, np.zeros(len(people_xy))]
+        pts = np.zeros((len(people_xy), 3))  # ground points, z = 0 (np.c_ costs 5x more)
+        pts[:, :2] = people_xy
         pc = pts @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
         uv, front = self.camera.project(pc)
         return (

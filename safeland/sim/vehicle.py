@@ -95,11 +95,17 @@ class KinematicVehicle:
         ):
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"vehicle: {name} must be positive, got {v}")
-        self.pos = np.array(xyz_m, dtype=np.float64)
-        if not np.all(np.isfinite(self.pos)):
+        x0, y0, z0 = (float(v) for v in xyz_m)
+        if not (math.isfinite(x0) and math.isfinite(y0) and math.isfinite(z0)):
             raise ValueError("vehicle: start position must be finite")
-        self.vel = np.zeros(3)
-        self.acc = np.zeros(3)
+        # the state is kept in Python floats: numpy's per-call cost dominates 3-vector arithmetic,
+        # and +, -, *, / and sqrt round the same in both (norms are sqrt(x*x + y*y + z*z) in
+        # that order, as numpy's dot gives them)
+        #: world ENU position (m), velocity (m/s), acceleration (m/s^2) and position target (m)
+        self._xyz_m = [x0, y0, z0]
+        self._vel_m_s = [0.0, 0.0, 0.0]
+        self._acc_m_s2 = [0.0, 0.0, 0.0]
+        self._target_m = [x0, y0, z0]
         self.yaw_rad = float(yaw_rad)
         self.max_h = float(max_h_speed_m_s)
         self.max_v = float(max_v_speed_m_s)
@@ -112,9 +118,29 @@ class KinematicVehicle:
         self.rng = rng or np.random.default_rng(0)
         self.t_s = 0.0
         self.mode = "hold"
-        self.target = self.pos.copy()
         self.landed = False
         self.touchdown_speed_m_s = math.nan
+
+    # -- the state as arrays (copies) ------------------------------------------------------
+    @property
+    def pos(self) -> npt.NDArray[np.float64]:
+        """World ENU position, metres (a copy)."""
+        return np.array(self._xyz_m)
+
+    @property
+    def vel(self) -> npt.NDArray[np.float64]:
+        """World ENU velocity, m/s (a copy)."""
+        return np.array(self._vel_m_s)
+
+    @property
+    def acc(self) -> npt.NDArray[np.float64]:
+        """World ENU acceleration of the last step, m/s^2 (a copy)."""
+        return np.array(self._acc_m_s2)
+
+    @property
+    def target(self) -> npt.NDArray[np.float64]:
+        """The position the current mode flies to, world ENU metres (a copy)."""
+        return np.array(self._target_m)
 
     # -- commands --------------------------------------------------------------------------
     def apply(self, command: Command) -> None:
@@ -124,82 +150,95 @@ class KinematicVehicle:
         kind = command.kind
         if kind is CommandKind.SETPOINT:
             self.mode = "setpoint"
-            self.target = np.array([command.x_m, command.y_m, command.z_m], dtype=np.float64)
+            self._target_m = [float(command.x_m), float(command.y_m), float(command.z_m)]
         elif kind is CommandKind.HOLD:
             if self.mode != "hold":
                 self.mode = "hold"
-                self.target = self.pos + self._stopping_offset()
+                self._target_m = self._stopping_point()
         elif kind is CommandKind.LAND and self.mode != "land":
             self.mode = "land"
-            self.target = self.pos + self._stopping_offset()
-            self.target[2] = self.ground_z_m
+            self._target_m = self._stopping_point()
+            self._target_m[2] = self.ground_z_m
 
-    def _stopping_offset(self) -> npt.NDArray[np.float64]:
-        """Where the vehicle comes to rest braking at the acceleration limit."""
-        v = self.vel
-        speed = float(np.linalg.norm(v))
+    def _stopping_point(self) -> list[float]:
+        """Where the vehicle comes to rest braking at the acceleration limit (world ENU, m)."""
+        x, y, z = self._xyz_m
+        vx, vy, vz = self._vel_m_s
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
         if speed < 1e-9:
-            return np.zeros(3)
-        return v * (speed / (2.0 * self.max_a))
+            return [x + 0.0, y + 0.0, z + 0.0]
+        k = speed / (2.0 * self.max_a)
+        return [x + vx * k, y + vy * k, z + vz * k]
 
     # -- dynamics --------------------------------------------------------------------------
-    def _profile(self, err: npt.NDArray[np.float64], vmax: float) -> npt.NDArray[np.float64]:
-        """Velocity towards a target that stops on it: min(vmax, sqrt(2 a d), k d) along err."""
-        d = float(np.linalg.norm(err))
-        if d < 1e-9:
-            return np.zeros_like(err)
-        speed = min(vmax, math.sqrt(2.0 * self.max_a * d) * 0.9, 2.0 * d)
-        return err * (speed / d)
-
     def step(self, dt_s: float) -> None:
-        """Advance the dynamics by `dt_s` seconds."""
+        """Advance the dynamics by `dt_s` seconds.
+
+        The desired velocity is min(vmax, 0.9 sqrt(2 a d), 2 d) towards the target, horizontally
+        and vertically apart (it stops on the target), or the land speed down when landing; the
+        velocity change is limited to max_accel * dt.
+        """
         if not (dt_s > 0 and math.isfinite(dt_s)):
             raise ValueError(f"vehicle: dt must be positive, got {dt_s}")
         self.t_s += dt_s
         if self.landed:
-            self.acc[:] = 0.0
+            self._acc_m_s2 = [0.0, 0.0, 0.0]
             return
-        err = self.target - self.pos
-        v_des = np.zeros(3)
-        v_des[:2] = self._profile(err[:2], self.max_h)
+        x, y, z = self._xyz_m
+        vx, vy, vz = self._vel_m_s
+        tx, ty, tz = self._target_m
+        ex, ey, ez = tx - x, ty - y, tz - z
+        max_a = self.max_a
+        vdx = vdy = vdz = 0.0
+        d_h = math.sqrt(ex * ex + ey * ey)
+        if not d_h < 1e-9:  # (a NaN distance goes on into the arithmetic)
+            k = min(self.max_h, math.sqrt(2.0 * max_a * d_h) * 0.9, 2.0 * d_h) / d_h
+            vdx, vdy = ex * k, ey * k
         if self.mode == "land":
-            v_des[2] = -self.land_speed
+            vdz = -self.land_speed
         else:
-            v_des[2] = self._profile(err[2:], self.max_v)[0]
-        dv = v_des - self.vel
-        n = float(np.linalg.norm(dv))
-        lim = self.max_a * dt_s
+            d_v = math.sqrt(ez * ez)
+            if not d_v < 1e-9:
+                vdz = ez * (min(self.max_v, math.sqrt(2.0 * max_a * d_v) * 0.9, 2.0 * d_v) / d_v)
+        dvx, dvy, dvz = vdx - vx, vdy - vy, vdz - vz
+        n = math.sqrt(dvx * dvx + dvy * dvy + dvz * dvz)
+        lim = max_a * dt_s
         if n > lim:
-            dv *= lim / n
-        self.acc = dv / dt_s
-        self.vel += dv
-        self.pos += self.vel * dt_s
-        if self.pos[2] <= self.ground_z_m:
-            self.touchdown_speed_m_s = float(np.linalg.norm(self.vel))
-            self.pos[2] = self.ground_z_m
-            self.vel[:] = 0.0
-            self.acc[:] = 0.0
+            k = lim / n
+            dvx, dvy, dvz = dvx * k, dvy * k, dvz * k
+        self._acc_m_s2 = [dvx / dt_s, dvy / dt_s, dvz / dt_s]
+        vx, vy, vz = vx + dvx, vy + dvy, vz + dvz
+        x, y, z = x + vx * dt_s, y + vy * dt_s, z + vz * dt_s
+        if z <= self.ground_z_m:
+            self.touchdown_speed_m_s = math.sqrt(vx * vx + vy * vy + vz * vz)
+            self._xyz_m = [x, y, self.ground_z_m]
+            self._vel_m_s = [0.0, 0.0, 0.0]
+            self._acc_m_s2 = [0.0, 0.0, 0.0]
             self.landed = True
             self.mode = "landed"
+            return
+        self._xyz_m = [x, y, z]
+        self._vel_m_s = [vx, vy, vz]
 
     # -- state -----------------------------------------------------------------------------
     @property
     def agl_m(self) -> float:
         """True height above the flat ground."""
-        return float(self.pos[2] - self.ground_z_m)
+        return self._xyz_m[2] - self.ground_z_m
 
     def _attitude(self) -> tuple[float, float]:
         """(roll, pitch) of a multirotor producing the current horizontal acceleration."""
         c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
-        a_fwd = self.acc[0] * c + self.acc[1] * s
-        a_left = -self.acc[0] * s + self.acc[1] * c
+        ax, ay = self._acc_m_s2[0], self._acc_m_s2[1]
+        a_fwd = ax * c + ay * s
+        a_left = -ax * s + ay * c
         return (-math.atan2(a_left, GRAVITY_M_S2), math.atan2(a_fwd, GRAVITY_M_S2))
 
     @property
     def T_world_body(self) -> npt.NDArray[np.float64]:
         """True body pose (ENU / FLU)."""
         roll, pitch = self._attitude()
-        return make_T(rot_from_euler(roll, pitch, self.yaw_rad), self.pos)
+        return make_T(rot_from_euler(roll, pitch, self.yaw_rad), self._xyz_m)
 
     def telemetry(self) -> tuple[npt.NDArray[np.float64], float]:
         """What the autopilot reports: pose and AGL with the configured noise.
@@ -208,23 +247,24 @@ class KinematicVehicle:
         """
         roll, pitch = self._attitude()
         yaw = self.yaw_rad
-        pos = self.pos.copy()
+        xyz_m: list[float] = self._xyz_m
         if self.attitude_noise_rad > 0:
-            dr, dp, dy = self.rng.normal(0.0, self.attitude_noise_rad, 3)
-            roll, pitch, yaw = roll + dr, pitch + dp, yaw + dy
+            d_roll, d_pitch, d_yaw = self.rng.normal(0.0, self.attitude_noise_rad, 3).tolist()
+            roll, pitch, yaw = roll + d_roll, pitch + d_pitch, yaw + d_yaw
         if self.pose_noise_m > 0:
-            pos += self.rng.normal(0.0, self.pose_noise_m, 3)
+            dx, dy, dz = self.rng.normal(0.0, self.pose_noise_m, 3).tolist()
+            xyz_m = [xyz_m[0] + dx, xyz_m[1] + dy, xyz_m[2] + dz]
         agl = self.agl_m
         if self.agl_noise_m > 0:
             agl += float(self.rng.normal(0.0, self.agl_noise_m))
-        return make_T(rot_from_euler(roll, pitch, yaw), pos), max(agl, 0.01)
+        return make_T(rot_from_euler(roll, pitch, yaw), xyz_m), max(agl, 0.01)
 
     def state(self) -> VehicleState:
         """The truth snapshot."""
         return VehicleState(
             t_s=self.t_s,
-            xyz_m=(float(self.pos[0]), float(self.pos[1]), float(self.pos[2])),
-            vel_m_s=(float(self.vel[0]), float(self.vel[1]), float(self.vel[2])),
+            xyz_m=(self._xyz_m[0], self._xyz_m[1], self._xyz_m[2]),
+            vel_m_s=(self._vel_m_s[0], self._vel_m_s[1], self._vel_m_s[2]),
             yaw_rad=self.yaw_rad,
             agl_m=self.agl_m,
             landed=self.landed,

@@ -132,3 +132,35 @@ def test_bad_camera_and_pose_raise_clear_errors():
             validate_pose(np.eye(4), bad)
     with pytest.raises(InvalidInputError, match="quaternion"):
         rot_from_quat(0, 0, 0, 0)
+
+
+def _numpy_pose_ok(T: np.ndarray) -> bool:
+    """validate_pose's tests written with numpy (allclose and det), for comparison."""
+    R = T[:3, :3]
+    return bool(
+        np.isfinite(T).all()
+        and np.allclose(R @ R.T, np.eye(3), atol=1e-4)
+        and abs(np.linalg.det(R) - 1.0) <= 1e-4
+    )
+
+
+def test_validate_pose_decides_as_numpy_at_the_tolerance():
+    """The Python-float shortcut never accepts what the numpy tests reject, at the edge too."""
+    rng = np.random.default_rng(0)
+    for k in range(400):
+        T = make_T(rot_from_euler(*rng.uniform(-3.0, 3.0, 3)), rng.uniform(-50.0, 50.0, 3))
+        # scale and shear around the 1e-4 tolerance, a reflection, a non-finite entry
+        if k % 4 == 0:
+            T[:3, :3] *= 1.0 + rng.uniform(-1e-4, 1e-4)
+        elif k % 4 == 1:
+            T[rng.integers(0, 3), rng.integers(0, 3)] += rng.uniform(-2e-4, 2e-4)
+        elif k % 4 == 2:
+            T[:3, 2] *= -1.0 if k % 8 == 2 else 1.0
+        else:
+            T[rng.integers(0, 4), rng.integers(0, 4)] = rng.choice([np.nan, np.inf])
+        try:
+            validate_pose(T, 1.0)
+            ok = True
+        except InvalidInputError:
+            ok = False
+        assert ok == _numpy_pose_ok(T), T

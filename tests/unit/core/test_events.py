@@ -12,6 +12,7 @@ from safeland.core.events import (
     Intrusion,
     IntrusionTracker,
     entry_time_s,
+    in_zone,
     is_intervention,
     landing_people,
     response_latency,
@@ -173,3 +174,15 @@ def test_intrusion_record_is_frozen() -> None:
     it = Intrusion(0, SPOT, 1.0, "DESCEND", 5.0, late=False, covered=False)
     with pytest.raises(AttributeError):
         it.t_enter_s = 2.0  # type: ignore[misc]
+
+
+def test_in_zone_decides_as_hypot_on_the_boundary():
+    """Centres on the circle to the last ulp (and NaN, inf) get np.hypot(dx, dy) <= r's flags."""
+    rng = np.random.default_rng(1)
+    for r in (2.5, 3.0, 4.0, 0.0):
+        a = rng.uniform(0.0, 2.0 * np.pi, 200)
+        d = r * (1.0 + rng.normal(0.0, 1e-15, a.size))
+        people = np.c_[1.0 + d * np.cos(a), -2.0 + d * np.sin(a)]
+        people = np.vstack([people, [[1.0 + r, -2.0], [np.nan, 0.0], [np.inf, 0.0], [1e200, 0.0]]])
+        expected = np.hypot(people[:, 0] - 1.0, people[:, 1] + 2.0) <= r
+        np.testing.assert_array_equal(in_zone(people, (1.0, -2.0), r), expected)
