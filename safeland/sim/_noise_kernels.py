@@ -2,15 +2,18 @@
 
 numpy's `argmax(axis=0)` on a (C, h, w) array and the copy of a (h, w, C) transpose into
 (C, h, w) both walk memory with a large stride, element by element; these loops walk it
-contiguously. Both only select or move values, so the results equal numpy's bit for bit.
+contiguously. They only select or move values, so the results equal numpy's bit for bit.
+`block_labels` tests blocks for one id a machine word (up to 8 ids) at a time, a block row at
+once, instead of id by id: most blocks are of one id. `active_channels` finds the score
+channels that differ somewhere in a frame, so that only those go through the blur (the others
+are one value all over); `scatter_planes` writes the blurred scores, those constant planes and
+the person overrides straight into (C, h, w), in place of a transpose and a masked assignment.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
-
-from safeland.core._kernels import _block_uniform  # the truth kernels' one-id-block test
 
 
 @njit(cache=True, nogil=True)
@@ -33,21 +36,6 @@ def argmax_chw(values, out):
                 gt = src[c] > best[c]  # strict: a tie keeps the first class
                 best[c] = src[c] if gt else best[c]
                 orow[c] = k if gt else orow[c]
-
-
-@njit(cache=True, nogil=True)
-def hwc_to_chw(src, out):
-    """Copy (h, w, C) into (C, h, w): `out[:] = src.transpose(2, 0, 1)`, one image row at a time
-    so both the reads and the C write streams stay in cache."""
-    h = src.shape[0]
-    w = src.shape[1]
-    C = src.shape[2]
-    for r in range(h):
-        srow = src[r]
-        for k in range(C):
-            orow = out[k, r]
-            for c in range(w):
-                orow[c] = srow[c, k]
 
 
 @njit(cache=True, nogil=True)
@@ -124,7 +112,7 @@ def _first_max(cnt, n_classes):
 
 
 @njit(cache=True, nogil=True)
-def block_labels(ids, factor, n_classes, person, labels, has_person):
+def block_labels(ids, words, factor, per_block, rep, n_classes, person, labels, has_person):
     """Class ids (H, W) -> the first most common class of each factor x factor block (ids >=
     n_classes count for nothing; a block of none is class 0) and whether it holds a person
     pixel: `argmax_chw` of the block fractions and `fractions[person] > 0`, from integer counts
@@ -133,30 +121,61 @@ def block_labels(ids, factor, n_classes, person, labels, has_person):
     common other class over the 5 x 5 blocks around (BORDER_REFLECT_101), as
     `label_people_ground` does with the fractions' window sums (equal for a power-of-two factor,
     whose fractions are exact: their sums then tie exactly where the counts do). The block grid
-    must be at least 5 x 5."""
+    must be at least 5 x 5.
+
+    `words` is the same memory as `ids` (cropped to the block grid) read as unsigned words of
+    min(factor, 8) ids, `per_block` = factor // ids per word of them to a block row, `rep` the
+    word of all ids 1 (0x0101...). A block is of one id when each of its words is its first id
+    times `rep` and they all equal its first word: one block row's words are tested together
+    (a loop the compiler vectorizes), and only the other blocks count their ids."""
     h = labels.shape[0]
     w = labels.shape[1]
+    n_words = w * per_block
     cnt = np.zeros(256, dtype=np.int64)
+    word_ok = np.empty(n_words, dtype=np.bool_)  # one id in the word, the same down the block
+    uniform = np.empty(w, dtype=np.bool_)
+    low = np.uint64(255)
     n_person = 0
     for r in range(h):
         y0 = r * factor
-        for c in range(w):
+        top = words[y0]
+        lrow = labels[r]
+        prow = has_person[r]
+        for j in range(n_words):
+            t = np.uint64(top[j])
+            word_ok[j] = t == (t & low) * rep
+        for y in range(y0 + 1, y0 + factor):
+            row = words[y]
+            for j in range(n_words):
+                word_ok[j] &= row[j] == top[j]
+        if per_block == 1:
+            for c in range(w):
+                uniform[c] = word_ok[c]
+        else:
+            for c in range(w):
+                j0 = c * per_block
+                u = True
+                for j in range(j0, j0 + per_block):
+                    u &= word_ok[j] & (top[j] == top[j0])
+                uniform[c] = u
+        for c in range(w):  # as if every block were of its first id
+            v0 = np.intp(np.uint64(top[c * per_block]) & low)
+            lrow[c] = v0 if v0 < n_classes else 0
+            prow[c] = v0 == person
+        for c in range(w):  # the others: count
+            if uniform[c]:
+                continue
             x0 = c * factor
-            v0 = ids[y0, x0]
-            if _block_uniform(ids, y0, x0, factor, v0):
-                labels[r, c] = v0 if v0 < n_classes else 0
-                has_person[r, c] = v0 == person
-            else:
-                for y in range(y0, y0 + factor):
-                    for x in range(x0, x0 + factor):
-                        cnt[ids[y, x]] += 1
-                labels[r, c] = _first_max(cnt, n_classes)
-                has_person[r, c] = cnt[person] > 0
-                for y in range(y0, y0 + factor):
-                    for x in range(x0, x0 + factor):
-                        cnt[ids[y, x]] = 0
-            if has_person[r, c]:
-                n_person += 1
+            for y in range(y0, y0 + factor):
+                for x in range(x0, x0 + factor):
+                    cnt[ids[y, x]] += 1
+            lrow[c] = _first_max(cnt, n_classes)
+            prow[c] = cnt[person] > 0
+            for y in range(y0, y0 + factor):
+                for x in range(x0, x0 + factor):
+                    cnt[ids[y, x]] = 0
+        for c in range(w):
+            n_person += prow[c]
     if n_person == 0:
         return 0
     radius = 2
@@ -175,3 +194,62 @@ def block_labels(ids, factor, n_classes, person, labels, has_person):
             labels[r, c] = _first_max(cnt, n_classes)
             cnt[:] = 0
     return n_person
+
+
+@njit(cache=True, nogil=True)
+def active_channels(table, labels, src_of):
+    """Which score channels vary over a frame of `table[labels]` scores: src_of[k] := the rank of
+    channel k among those where two labels present in `labels` score differently, -1 where all
+    present labels score the same (the channel is then one value all over). Returns how many
+    vary."""
+    K = table.shape[0]
+    C = table.shape[1]
+    h = labels.shape[0]
+    w = labels.shape[1]
+    present = np.zeros(K, dtype=np.bool_)
+    for r in range(h):
+        for c in range(w):
+            present[labels[r, c]] = True
+    n = 0
+    for k in range(C):
+        src_of[k] = -1
+        first = -1
+        for lab in range(K):
+            if not present[lab]:
+                continue
+            if first < 0:
+                first = lab
+            elif table[lab, k] != table[first, k]:
+                src_of[k] = n
+                n += 1
+                break
+    return n
+
+
+@njit(cache=True, nogil=True)
+def scatter_planes(src, src_of, fill, comp, shown, value, out):
+    """out (C, h, w) := plane k of the scores: src[:, :, src_of[k]] ((h, w, n) scores) where
+    src_of[k] >= 0, else fill[k] all over; then out[:, r, c] := value where shown[comp[r, c]]
+    (comp: a label image, shown: per label). The transpose
+    `np.ascontiguousarray(src[..., src_of].transpose(2, 0, 1))` with the constant planes and the
+    masked assignment `out[:, shown[comp]] = value[:, None]`, one image row at a time."""
+    C = out.shape[0]
+    h = out.shape[1]
+    w = out.shape[2]
+    for r in range(h):
+        srow = src[r]
+        for k in range(C):
+            orow = out[k, r]
+            j = src_of[k]
+            if j >= 0:
+                for c in range(w):
+                    orow[c] = srow[c, j]
+            else:
+                v = fill[k]
+                for c in range(w):
+                    orow[c] = v
+        crow = comp[r]
+        for c in range(w):
+            if shown[crow[c]]:
+                for k in range(C):
+                    out[k, r, c] = value[k]

@@ -7,6 +7,7 @@ at the rates of `SimConfig`.
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 from typing import TYPE_CHECKING
 
@@ -121,6 +122,9 @@ class NoisySegmenter:
         for a, b in CONFUSION_PARTNER.items():
             self._partner[a] = b
         self._tpl: tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]] | None = None
+        #: per (h, w): `_blurred_constants` (None: blur all planes)
+        self._constants: dict[tuple[int, int], npt.NDArray[np.float32] | None] = {}
+        self._scratch = np.empty(0, dtype=np.float32)  # the scores and their blur, reused
 
     def _templates(self) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
         """Per-label score vectors (C, C) and the person detection vector (C,), rows sum to 1."""
@@ -148,7 +152,13 @@ class NoisySegmenter:
             # straight from the ids: the same labels as below without the 20 fraction planes
             labels = np.empty((h, w), dtype=np.intp)
             person = np.empty((h, w), dtype=np.bool_)
-            _noise_kernels.block_labels(ids, f, NUM_CLASSES, int(Cls.PERSON), labels, person)
+            ids = np.ascontiguousarray(ids[: h * f, : w * f])
+            per_word = min(f, 8)  # ids per machine word the kernel compares at once
+            words = ids.view(np.dtype(f"u{per_word}"))
+            rep = np.uint64(((1 << (8 * per_word)) - 1) // 255)  # 0x0101...
+            _noise_kernels.block_labels(
+                ids, words, f, f // per_word, rep, NUM_CLASSES, int(Cls.PERSON), labels, person
+            )
             return labels, person
         # class-major from the compiled kernel (4x faster than the hwc bincount; same numbers)
         frac = block_fractions(ids, f, conservative_dynamic=False)
@@ -176,24 +186,109 @@ class NoisySegmenter:
             yy, xx = np.ogrid[:h, :w]
             m = (yy - cy) ** 2 + (xx - cx) ** 2 <= r * r
             labels = np.where(m, self._partner[labels], labels)
-        # soft scores: the winner gets `peak`, most of the rest its partner, a floor the others
-        probs: np.ndarray = np.empty((h, w, C), dtype=np.float32)
-        _noise_kernels.take_rows(T, labels, probs)  # T[labels], 2x faster
-        if cfg.noise_blur_px > 0:  # blurred class boundaries (rows still sum to 1)
-            probs = cv2.GaussianBlur(probs, (0, 0), cfg.noise_blur_px)
-        # people: detected with the peak score unless missed in this frame
+        # soft scores: the winner gets `peak`, most of the rest its partner, a floor the others;
+        # blurred class boundaries (rows still sum to 1)
+        scores, src_of, fill = self._blurred_scores(T, labels)
+        # people: detected with the peak score unless missed in this frame; the scores are P
+        # where shown[comp]
         if person.any():
-            n_lab, comp = cv2.connectedComponents(person.astype(np.uint8), connectivity=8)
-            keep = np.asarray(rng.random(n_lab) >= cfg.noise_missed_person_rate)
-            keep[0] = False
-            seen = keep[np.asarray(comp, dtype=np.intp)]
-            if seen.any():
-                probs[seen] = P
-        # false person blobs
+            n_lab, comp = cv2.connectedComponents(person.view(np.uint8), connectivity=8)
+            shown = np.asarray(rng.random(n_lab) >= cfg.noise_missed_person_rate)
+            shown[0] = False
+        else:
+            n_lab, comp, shown = 1, np.zeros((h, w), dtype=np.int32), np.zeros(1, dtype=np.bool_)
+        # false person blobs: one more label
         for _ in range(int(rng.poisson(cfg.noise_false_person_rate))):
             by, bx = int(rng.integers(0, h)), int(rng.integers(0, w))
             sz = int(rng.integers(1, 3))
-            probs[by : by + sz, bx : bx + sz] = P
+            if shown.size == n_lab:
+                shown = np.append(shown, True)
+            comp[by : by + sz, bx : bx + sz] = n_lab
         out = np.empty((C, h, w), dtype=np.float32)
-        _noise_kernels.hwc_to_chw(probs, out)  # np.ascontiguousarray(transpose), 3x faster
+        _noise_kernels.scatter_planes(scores, src_of, fill, comp, shown, P, out)
         return Segmentation(out, frame.camera.resized(w, h))
+
+    def _blurred_scores(
+        self, T: npt.NDArray[np.float32], labels: npt.NDArray[np.intp]
+    ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.intp], npt.NDArray[np.float32]]:
+        """`cv2.GaussianBlur(T[labels], (0, 0), noise_blur_px)` (h, w, C) as planes: (h, w, n)
+        scores, the plane of each class among them (src_of, -1: none) and the value all over
+        the classes not among them (fill, (C,)). The scores are scratch memory of this
+        segmenter, good until its next call.
+
+        A class's plane is one value all over where all labels in the frame score it the same
+        (about half the planes); its blur is that value's blur (`_blurred_constants`). Only the
+        others go through the filter, which gives each value the same sums whatever the plane
+        count where `_blurred_constants` found so on this image size.
+        """
+        h, w = labels.shape
+        C = NUM_CLASSES
+        sigma = self.cfg.noise_blur_px
+        src_of = np.empty(C, dtype=np.intp)
+        blurred_constants = self._blurred_constants(h, w) if sigma > 0 else None
+        if blurred_constants is None:  # every plane through the filter (or none blurred)
+            src_of[:] = np.arange(C)
+            table, fill = T, T[0]
+        else:
+            n = _noise_kernels.active_channels(T, labels, src_of)
+            # the varying planes, then constant ones (unused) to a plane count that was checked
+            cols = np.argsort(src_of < 0, kind="stable")[: _padded(n, w, C)]
+            table = np.ascontiguousarray(T[:, cols])
+            fill = blurred_constants[labels[0, 0]]  # every label present scores them alike
+        n = table.shape[1]
+        size = h * w * n
+        if self._scratch.size < 2 * size:
+            self._scratch = np.empty(2 * size, dtype=np.float32)
+        scores: np.ndarray = self._scratch[:size].reshape(h, w, n)
+        _noise_kernels.take_rows(table, labels, scores)  # T[labels], 2x faster
+        if sigma > 0 and n > 0:
+            blurred = self._scratch[size : 2 * size].reshape(h, w, n)
+            scores = cv2.GaussianBlur(scores, (0, 0), sigma, dst=blurred).reshape(h, w, n)
+        return scores, src_of, fill
+
+    def _blurred_constants(self, h: int, w: int) -> npt.NDArray[np.float32] | None:
+        """The blur of an image of one score all over, for each score of the templates (C, C),
+        or None where blurring only some planes could differ from blurring all of them.
+
+        OpenCV filters the (h, w, C) image as rows of w*C floats, each output from its own
+        window by the same sums in SIMD lanes, save a tail of each row shorter than the lanes,
+        which may take other arithmetic. With w a multiple of 8 and w times the plane count a
+        multiple of 32 (`_padded`) there is no tail. That is checked once per image size on
+        random scores: the blur of the first n planes (each padded count) equals those planes
+        of the full blur, and a constant plane blurs to the value of the constant image's blur.
+        """
+        key = (h, w)
+        if key not in self._constants:
+            self._constants[key] = self._check_blurred_constants(h, w)
+        return self._constants[key]
+
+    def _check_blurred_constants(self, h: int, w: int) -> npt.NDArray[np.float32] | None:
+        """`_blurred_constants`, computed and checked."""
+        C, sigma = NUM_CLASSES, self.cfg.noise_blur_px
+        T = self._templates()[0]
+        values = np.unique(T)
+        if w % 8 != 0 or values.size > C:
+            return None
+        const = np.empty((h, w, _padded(values.size, w, C)), dtype=np.float32)
+        const[...] = np.resize(values, const.shape[-1])
+        blurred = cv2.GaussianBlur(const, (0, 0), sigma).reshape(const.shape)
+        if not np.array_equal(blurred, np.broadcast_to(blurred[:1, :1], blurred.shape)):
+            return None
+        g = blurred[0, 0, : values.size]
+        x = np.random.default_rng(0).random((h, w, C), dtype=np.float32)
+        x[..., C - values.size :] = values  # constant planes among random ones
+        full = cv2.GaussianBlur(x, (0, 0), sigma).reshape(h, w, C)
+        if not np.array_equal(full[..., C - values.size :], np.broadcast_to(g, (h, w, g.size))):
+            return None
+        for n in sorted({_padded(k, w, C) for k in range(1, C + 1)}):
+            part = cv2.GaussianBlur(np.ascontiguousarray(x[..., :n]), (0, 0), sigma)
+            if not np.array_equal(part.reshape(h, w, n), full[..., :n]):
+                return None
+        return np.ascontiguousarray(g[np.searchsorted(values, T)])
+
+
+def _padded(n: int, w: int, limit: int) -> int:
+    """n planes rounded up so that w * planes is a multiple of 32 (floats: no SIMD tail), at
+    most `limit`."""
+    step = 32 // math.gcd(w, 32)
+    return min(-(-n // step) * step, limit)
