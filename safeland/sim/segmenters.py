@@ -23,6 +23,7 @@ from safeland.segmentation.truth import one_hot_downsample
 from safeland.sim import _noise_kernels
 
 if TYPE_CHECKING:
+    from safeland.core.camera import PinholeCamera
     from safeland.core.pipeline import Frame
 
 __all__ = ["NoisySegmenter", "block_fractions"]
@@ -43,6 +44,10 @@ CONFUSION_PARTNER: dict[int, int] = {
     Cls.VEHICLE: Cls.OBSTACLE,
     Cls.TRAIN_TRACK: Cls.GRAVEL,
 }
+
+
+#: unsigned word of n ids
+_WORDS = {1: np.uint8, 2: np.uint16, 4: np.uint32, 8: np.uint64}
 
 
 @lru_cache(maxsize=8)
@@ -125,6 +130,7 @@ class NoisySegmenter:
         #: per (h, w): `_blurred_constants` (None: blur all planes)
         self._constants: dict[tuple[int, int], npt.NDArray[np.float32] | None] = {}
         self._scratch = np.empty(0, dtype=np.float32)  # the scores and their blur, reused
+        self._last_camera: tuple[PinholeCamera, PinholeCamera] | None = None  # full, resized
 
     def _templates(self) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
         """Per-label score vectors (C, C) and the person detection vector (C,), rows sum to 1."""
@@ -154,7 +160,7 @@ class NoisySegmenter:
             person = np.empty((h, w), dtype=np.bool_)
             ids = np.ascontiguousarray(ids[: h * f, : w * f])
             per_word = min(f, 8)  # ids per machine word the kernel compares at once
-            words = ids.view(np.dtype(f"u{per_word}"))
+            words = ids.view(_WORDS[per_word])
             rep = np.uint64(((1 << (8 * per_word)) - 1) // 255)  # 0x0101...
             _noise_kernels.block_labels(
                 ids, words, f, f // per_word, rep, NUM_CLASSES, int(Cls.PERSON), labels, person
@@ -206,7 +212,14 @@ class NoisySegmenter:
             comp[by : by + sz, bx : bx + sz] = n_lab
         out = np.empty((C, h, w), dtype=np.float32)
         _noise_kernels.scatter_planes(scores, src_of, fill, comp, shown, P, out)
-        return Segmentation(out, frame.camera.resized(w, h))
+        return Segmentation(out, self._resized(frame.camera, w, h))
+
+    def _resized(self, camera: PinholeCamera, w: int, h: int) -> PinholeCamera:
+        """`camera.resized(w, h)`, kept for the next frame of the same (immutable) camera."""
+        last = self._last_camera
+        if last is None or last[0] is not camera or last[1].width_px != w or last[1].height_px != h:
+            last = self._last_camera = (camera, camera.resized(w, h))
+        return last[1]
 
     def _blurred_scores(
         self, T: npt.NDArray[np.float32], labels: npt.NDArray[np.intp]

@@ -98,8 +98,9 @@ def test_segment_equals_the_plain_computation(cfg: SimConfig) -> None:
         fast, ref = NoisySegmenter(cfg, seed=seed), NoisySegmenter(cfg, seed=seed)
         for _ in range(2):  # twice over: reused scratch, cached blur constants
             for i, f in enumerate(frames):
-                got = fast.segment(f).probs
-                want = _reference(ref, f)
+                seg = fast.segment(f)
+                got, want = seg.probs, _reference(ref, f)
+                assert seg.camera == f.camera.resized(want.shape[2], want.shape[1]), i
                 assert got.dtype == np.float32 and got.flags.c_contiguous, i
                 assert np.array_equal(got.view(np.uint32), want.view(np.uint32)), i
         assert fast.rng.bit_generator.state == ref.rng.bit_generator.state
