@@ -18,6 +18,7 @@ import numpy.typing as npt
 
 from safeland.core.camera import PinholeCamera
 from safeland.core.classes import NUM_CLASSES, Cls
+from safeland.sim import _render_kernels as _kern
 from safeland.sim.world import World
 
 __all__ = ["PERSON_RADIUS_M", "BGR_BY_CLASS", "render", "render_classes"]
@@ -100,6 +101,18 @@ def _rays(camera: PinholeCamera) -> _Rays:
     return _Rays(np.ascontiguousarray(r))
 
 
+@lru_cache(maxsize=8)
+def _homography_consts(camera: PinholeCamera) -> tuple[np.ndarray, np.ndarray]:
+    """Per camera: `np.linalg.inv(camera.K)` and the image corners (3, 4) as homogeneous pixels
+    (both read-only)."""
+    K_inv = np.linalg.inv(camera.K)
+    w, h = camera.width_px - 1.0, camera.height_px - 1.0
+    corners = np.array([[0, 0, 1], [w, 0, 1], [0, h, 1], [w, h, 1]], dtype=np.float64).T
+    K_inv.setflags(write=False)
+    corners.setflags(write=False)
+    return K_inv, corners
+
+
 def _ground_coords(
     world: World, camera: PinholeCamera, T_world_cam: npt.ArrayLike
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -137,16 +150,66 @@ def _ground_homography(
     o = T[:3, 3]
     if not o[2] > 1e-6:
         return None
-    M = T[:3, :3] @ np.linalg.inv(camera.K)
-    w, h = camera.width_px - 1.0, camera.height_px - 1.0
-    corners = np.array([[0, 0, 1], [w, 0, 1], [0, h, 1], [w, h, 1]], dtype=np.float64).T
+    K_inv, corners = _homography_consts(camera)
+    M = T[:3, :3] @ K_inv
     if not np.all((M @ corners)[2] < -1e-6):
         return None
-    G = np.stack([o[0] * M[2] - o[2] * M[0], o[1] * M[2] - o[2] * M[1], M[2]])
+    G = np.empty((3, 3))
+    G[:2] = o[:2, None] * M[2] - o[2] * M[:2]  # rows o_x M2 - o_z M0 and o_y M2 - o_z M1
+    G[2] = M[2]
     x0, y0 = world.origin_xy_m
     r = world.res_m
     A = np.array([[1 / r, 0, -x0 / r - 0.5], [0, 1 / r, -y0 / r - 0.5], [0, 0, 1.0]])
     return A @ G
+
+
+def _person_boxes(
+    camera: PinholeCamera, T_world_cam: npt.ArrayLike, pts: np.ndarray, radius_m: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Image bounds of each person's disc: `(T_cam_world, idx, lo, hi)`.
+
+    `lo` / `hi` (K, 2) are the min / max (u, v) of the projected corners of each disc's bounding
+    square; `idx` lists the people with a finite position and no corner behind the camera (the
+    others' bounds are 0).
+    """
+    T = np.asarray(T_world_cam, dtype=np.float64)
+    T_cam_world = np.linalg.inv(T)
+    R_T, t_cw = T_cam_world[:3, :3].T, T_cam_world[:3, 3]
+    # each disc's bounding square, corners (-r,-r) (-r,r) (r,-r) (r,r) around the person, for
+    # everyone in one product and one projection (most people are out of view)
+    n = pts.shape[0]
+    finite = np.asarray(np.isfinite(pts).all(axis=1), dtype=np.bool_)
+    at = np.where(finite[:, None], pts, 0.0)  # no arithmetic on a NaN or inf position
+    ring = np.zeros((n, 4, 3))
+    ring[:, :, 0] = np.array([-radius_m, -radius_m, radius_m, radius_m]) + at[:, :1]
+    ring[:, :, 1] = np.array([-radius_m, radius_m, -radius_m, radius_m]) + at[:, 1:]
+    pc = ring.reshape(-1, 3) @ R_T + t_cw
+    finite &= ~(pc[:, 2] <= 1e-3).reshape(n, 4).any(axis=1)  # and no corner behind the camera
+    uv = camera.project(pc)[0].reshape(n, 4, 2)
+    lo = np.where(finite[:, None], uv.min(axis=1), 0.0)
+    hi = np.where(finite[:, None], uv.max(axis=1), 0.0)
+    return T_cam_world, np.flatnonzero(finite), lo, hi
+
+
+def _centre_pixel(
+    camera: PinholeCamera,
+    T_cam_world: np.ndarray,
+    px: float,
+    py: float,
+    box: tuple[int, int, int, int],
+    shape: tuple[int, int],
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """A disc smaller than a pixel: the pixel under its centre, moved into the box (u0, u1, v0,
+    v1), as (rows, cols) of one; None when the centre is outside the image."""
+    u0, u1, v0, v1 = box
+    H, W = shape
+    c, _ = camera.project((np.array([[px, py, 0.0]]) @ T_cam_world[:3, :3].T) + T_cam_world[:3, 3])
+    cu, cv_ = int(round(c[0, 0])), int(round(c[0, 1]))
+    if not (0 <= cu < W and 0 <= cv_ < H):
+        return None
+    rr = np.array([min(max(cv_ - v0, 0), v1 - v0 - 1) + v0], dtype=np.intp)
+    cc = np.array([min(max(cu - u0, 0), u1 - u0 - 1) + u0], dtype=np.intp)
+    return rr, cc
 
 
 def _draw_people(
@@ -171,24 +234,9 @@ def _draw_people(
     pts = np.asarray(people_xy_m, dtype=np.float64).reshape(-1, 2)
     if pts.size == 0:
         return drawn
-    T = np.asarray(T_world_cam, dtype=np.float64)
-    T_cam_world = np.linalg.inv(T)
-    R_T, t_cw = T_cam_world[:3, :3].T, T_cam_world[:3, 3]
+    T_cam_world, idx, lo, hi = _person_boxes(camera, T_world_cam, pts, radius_m)
     H, W = ids.shape
-    # each disc's bounding square, corners (-r,-r) (-r,r) (r,-r) (r,r) around the person, for
-    # everyone in one product and one projection (most people are out of view)
-    n = pts.shape[0]
-    finite = np.asarray(np.isfinite(pts).all(axis=1), dtype=np.bool_)
-    at = np.where(finite[:, None], pts, 0.0)  # no arithmetic on a NaN or inf position
-    ring = np.zeros((n, 4, 3))
-    ring[:, :, 0] = np.array([-radius_m, -radius_m, radius_m, radius_m]) + at[:, :1]
-    ring[:, :, 1] = np.array([-radius_m, radius_m, -radius_m, radius_m]) + at[:, 1:]
-    pc = ring.reshape(-1, 3) @ R_T + t_cw
-    finite &= ~(pc[:, 2] <= 1e-3).reshape(n, 4).any(axis=1)  # and no corner behind the camera
-    uv = camera.project(pc)[0].reshape(n, 4, 2)
-    lo = np.where(finite[:, None], uv.min(axis=1), 0.0)
-    hi = np.where(finite[:, None], uv.max(axis=1), 0.0)
-    for i in np.flatnonzero(finite).tolist():
+    for i in idx.tolist():
         px, py = float(pts[i, 0]), float(pts[i, 1])
         u0 = max(int(math.floor(lo[i, 0])) - 1, 0)
         u1 = min(int(math.ceil(hi[i, 0])) + 2, W)
@@ -204,25 +252,49 @@ def _draw_people(
         bx = gx - px
         by = gy - py
         inside = bx * bx + by * by <= radius_m * radius_m
-        if not inside.any():
+        if inside.any():
+            rr, cc = np.nonzero(inside)
+            rr += v0
+            cc += u0
+        else:
             # smaller than a pixel: still mark the pixel under its centre
-            c, _ = camera.project(
-                (np.array([[px, py, 0.0]]) @ T_cam_world[:3, :3].T) + T_cam_world[:3, 3]
-            )
-            cu, cv_ = int(round(c[0, 0])), int(round(c[0, 1]))
-            if not (0 <= cu < W and 0 <= cv_ < H):
+            centre = _centre_pixel(camera, T_cam_world, px, py, (u0, u1, v0, v1), (H, W))
+            if centre is None:
                 continue
-            inside = np.zeros_like(inside)
-            inside[min(max(cv_ - v0, 0), v1 - v0 - 1), min(max(cu - u0, 0), u1 - u0 - 1)] = True
-        rr, cc = np.nonzero(inside)
-        rr += v0
-        cc += u0
+            rr, cc = centre
         ids[rr, cc] = Cls.PERSON
         drawn.append((i, rr, cc))
     return drawn
 
 
-def _draw_people_h(
+def _matmul_order(sizes: tuple[int, ...]) -> int | None:
+    """The `_render_kernels.ORDERS` entry that reproduces numpy's `Hm @ uv1` (3x3 by 3xN
+    float64) bit for bit for every N in `sizes`, on random homographies and pixels; None if
+    none does."""
+    for order in range(len(_kern.ORDERS)):
+        rng = np.random.default_rng(0)
+        for n in sizes:
+            Hm = rng.normal(size=(3, 3)) * 10.0 ** rng.uniform(-4.0, 4.0, size=(3, 3))
+            uv1 = np.ones((3, n))  # as `_draw_people_numpy_h` builds it
+            uv1[0] = rng.integers(0, 2000, n)
+            uv1[1] = rng.integers(0, 2000, n)
+            if not np.array_equal(Hm @ uv1, _kern.apply_h(Hm, uv1[0], uv1[1], order)):
+                break
+        else:
+            return order
+    return None
+
+
+@lru_cache(maxsize=1)
+def _matmul_orders() -> tuple[int, int] | None:
+    """How numpy's matmul sums the homography of a one-pixel box and of a larger one (gemv and
+    gemm in BLAS), as `_render_kernels.ORDERS` indices; None where the kernel cannot follow."""
+    one = _matmul_order((1,) * 64)
+    more = _matmul_order(tuple(range(2, 66)) + (255, 1000, 4099, 20000) + (2, 3, 4) * 20)
+    return None if one is None or more is None else (one, more)
+
+
+def _draw_people_numpy_h(
     ids: np.ndarray,
     Hm: np.ndarray,
     world: World,
@@ -231,10 +303,9 @@ def _draw_people_h(
     people_xy_m: npt.ArrayLike | None,
     radius_m: float,
 ) -> list[tuple[int, np.ndarray, np.ndarray]]:
-    """People discs on the homography path: world xy of the pixels near each person only."""
-    if people_xy_m is None or np.asarray(people_xy_m).size == 0:
-        return []
-    H, W = ids.shape
+    """`_draw_people_h` in numpy: `_draw_people` with the world xy of each person's pixel box
+    through the homography (the reference of the kernel, and the path where numpy's matmul sums
+    in an order the kernel does not reproduce)."""
     x0, y0 = world.origin_xy_m
     r = world.res_m
 
@@ -250,6 +321,68 @@ def _draw_people_h(
         return ((col + 0.5) * r + x0).reshape(shape), ((row + 0.5) * r + y0).reshape(shape)
 
     return _draw_people(ids, None, None, camera, T_world_cam, people_xy_m, radius_m, xy_of=xy_of)
+
+
+def _draw_people_h(
+    ids: np.ndarray,
+    Hm: np.ndarray,
+    world: World,
+    camera: PinholeCamera,
+    T_world_cam: npt.ArrayLike,
+    people_xy_m: npt.ArrayLike | None,
+    radius_m: float,
+) -> list[tuple[int, np.ndarray, np.ndarray]]:
+    """People discs on the homography path: world xy of the pixels near each person only.
+
+    The boxes and the disc test of everyone run in one compiled pass (`_render_kernels`), with
+    `_draw_people_numpy_h`'s arithmetic; the same ids and (index, rows, cols) bit for bit.
+    """
+    if people_xy_m is None:
+        return []
+    pts = np.asarray(people_xy_m, dtype=np.float64).reshape(-1, 2)
+    if pts.size == 0:
+        return []
+    orders = _matmul_orders()
+    if orders is None:
+        return _draw_people_numpy_h(ids, Hm, world, camera, T_world_cam, pts, radius_m)
+    # `_person_boxes` in the kernels but for its two LAPACK / BLAS products
+    T_cam_world = np.linalg.inv(np.asarray(T_world_cam, dtype=np.float64))
+    pts = np.ascontiguousarray(pts)
+    ring, finite = _kern.disc_corners(pts, radius_m)
+    pc = ring @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
+    x0, y0 = world.origin_xy_m
+    counts, boxes, rows, cols = _kern.paint_discs(
+        ids,
+        np.ascontiguousarray(Hm, dtype=np.float64),
+        pts,
+        finite,
+        pc,
+        float(camera.fx),
+        float(camera.fy),
+        float(camera.cx),
+        float(camera.cy),
+        float(world.res_m),
+        float(x0),
+        float(y0),
+        float(radius_m),
+        int(Cls.PERSON),
+        *orders,
+    )
+    drawn: list[tuple[int, np.ndarray, np.ndarray]] = []
+    at = 0
+    for i, n in enumerate(counts.tolist()):
+        if n > 0:
+            drawn.append((i, rows[at : at + n], cols[at : at + n]))
+            at += n
+        elif n == 0:  # smaller than a pixel: still mark the pixel under its centre
+            u0, u1, v0, v1 = boxes[i].tolist()
+            centre = _centre_pixel(
+                camera, T_cam_world, float(pts[i, 0]), float(pts[i, 1]), (u0, u1, v0, v1), ids.shape
+            )
+            if centre is not None:
+                ids[centre] = Cls.PERSON
+                drawn.append((i, *centre))
+    return drawn
 
 
 def render_classes(

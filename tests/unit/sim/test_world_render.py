@@ -227,3 +227,122 @@ def test_config_sim_section_validates() -> None:
         SimConfig(perception_hz=0.0)
     with pytest.raises(ConfigError, match="sim.scene"):
         SimConfig(scene="moon")
+
+
+def _ground_xy(cam: PinholeCamera, T: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """World xy where pixels (N, 2) see the ground plane (NaN where they miss it)."""
+    d = cam.pixels_to_rays(uv) @ T[:3, :3].T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(d[:, 2] < 0, -T[2, 3] / d[:, 2], np.nan)
+    return T[:2, 3] + t[:, None] * d[:, :2]
+
+
+def _people_cases() -> list[tuple[PinholeCamera, np.ndarray, np.ndarray, float]]:
+    """(camera, T_world_cam, people, radius): people inside, on and beyond the image edges and
+    corners, behind the camera, sub-pixel, NaN and inf, from nadir, tilted and low poses."""
+    cams = [CAM, PinholeCamera.from_hfov(640, 480, 90.0), PinholeCamera.from_hfov(97, 61, 75.0)]
+    rng = np.random.default_rng(11)
+    cases = []
+    for k in range(60):
+        cam = cams[k % len(cams)]
+        agl = (0.8, 2.0, 6.0, 25.0, 70.0, 400.0, 2500.0)[k % 7]
+        tilt = (0.0, 0.0, 0.25, 0.6)[k % 4]
+        R = rot_from_euler(rng.uniform(-tilt, tilt), rng.uniform(-tilt, tilt), rng.uniform(-3, 3))
+        T = make_T(R, (rng.uniform(-20, 20), rng.uniform(-20, 20), agl)) @ T_body_cam_nadir()
+        W, H = cam.width_px, cam.height_px
+        edge_u = np.array([-40.0, -2.5, -1.6, -1.0, -0.5, 0.0, 0.4, 3.0])
+        edge_u = np.concatenate([edge_u, W - 1 - edge_u])
+        edge_v = np.concatenate([edge_u[:8], H - 1 - edge_u[:8]])
+        uv = np.concatenate(
+            [
+                np.stack(np.meshgrid(edge_u, edge_v), axis=-1).reshape(-1, 2),
+                np.stack([rng.uniform(-30, W + 30, 40), rng.uniform(-30, H + 30, 40)], axis=-1),
+            ]
+        )
+        ppl = _ground_xy(cam, T, uv)
+        ppl = ppl[np.isfinite(ppl).all(axis=1)][rng.permutation(len(ppl))[:25] % len(ppl)]
+        extra = [[np.nan, 0.0], [0.0, np.inf], [np.nan, np.nan], [1e4, -1e4]]
+        ppl = np.concatenate([ppl, T[:2, 3] + rng.normal(0, 2 * agl, (5, 2)), extra])
+        radius = (render_mod.PERSON_RADIUS_M, 0.02, 1.5)[k % 3]
+        cases.append((cam, T, ppl[rng.permutation(len(ppl))], radius))
+    return cases
+
+
+def test_fast_people_painting_equals_numpy_bit_for_bit() -> None:
+    w = World.generate(1, "urban", size_m=120.0)
+    assert render_mod._matmul_orders() is not None  # the compiled path runs (OpenBLAS on x86)
+    n_drawn = n_tiny = 0
+    for cam, T, ppl, radius in _people_cases():
+        Hm = render_mod._ground_homography(w, cam, T)
+        if Hm is None:
+            continue
+        base = render_classes(w, cam, T)
+        fast, ref = base.copy(), base.copy()
+        got = render_mod._draw_people_h(fast, Hm, w, cam, T, ppl, radius)
+        want = render_mod._draw_people_numpy_h(ref, Hm, w, cam, T, ppl, radius)
+        assert np.array_equal(fast, ref)
+        assert [i for i, _, _ in got] == [i for i, _, _ in want]
+        for (_, r1, c1), (_, r2, c2) in zip(got, want, strict=True):
+            assert r1.dtype == r2.dtype and c1.dtype == c2.dtype
+            assert np.array_equal(r1, r2) and np.array_equal(c1, c2)
+        n_drawn += len(want)
+        n_tiny += sum(len(r) == 1 for _, r, _ in want)
+    assert n_drawn > 300 and n_tiny > 20  # the cases reach both the disc and the centre pixel
+
+
+def test_fast_people_painting_on_the_disc_edge() -> None:
+    # a pixel's ground point (numpy's) exactly on the disc's edge: an ulp in the homography's
+    # sums or the distance flips it, so these catch a kernel summing in another order
+    w = World.generate(1, "urban", size_m=120.0)
+    x0, y0 = w.origin_xy_m
+    rng = np.random.default_rng(2)
+    for cam, T, _, _ in _people_cases()[:40]:
+        Hm = render_mod._ground_homography(w, cam, T)
+        if Hm is None or T[2, 3] < 5.0:
+            continue
+        for _ in range(8):
+            u, v = int(rng.integers(0, cam.width_px - 1)), int(rng.integers(0, cam.height_px))
+            p = Hm @ np.array([[u, u + 1], [v, v], [1.0, 1.0]])  # N > 1, as in a person's box
+            gx = (p[0, 0] / p[2, 0] + 0.5) * w.res_m + x0
+            gy = (p[1, 0] / p[2, 0] + 0.5) * w.res_m + y0
+            person = np.array([gx, gy]) + rng.normal(0.0, 0.3, 2)
+            bx, by = gx - person[0], gy - person[1]
+            d2 = bx * bx + by * by
+            radius = math.sqrt(d2)  # the smallest radius with radius * radius >= d2
+            while radius * radius < d2:
+                radius = math.nextafter(radius, math.inf)
+            while math.nextafter(radius, 0.0) * math.nextafter(radius, 0.0) >= d2:
+                radius = math.nextafter(radius, 0.0)
+            fast = np.zeros((cam.height_px, cam.width_px), np.uint8)
+            ref = fast.copy()
+            render_mod._draw_people_h(fast, Hm, w, cam, T, person[None], radius)
+            render_mod._draw_people_numpy_h(ref, Hm, w, cam, T, person[None], radius)
+            assert ref[v, u] == Cls.PERSON
+            assert np.array_equal(fast, ref)
+
+
+def test_render_with_fast_people_equals_numpy(monkeypatch: pytest.MonkeyPatch) -> None:
+    w = World.generate(2, "rural", size_m=120.0)
+    for cam, T, ppl, radius in _people_cases()[:12]:
+        kw = {"person_radius_m": radius}
+        ids, bgr = render(w, cam, T, ppl, rng=np.random.default_rng(3), **kw)
+        truth = render_classes(w, cam, T, ppl, **kw)
+        with monkeypatch.context() as m:
+            m.setattr(render_mod, "_draw_people_h", render_mod._draw_people_numpy_h)
+            ids_ref, bgr_ref = render(w, cam, T, ppl, rng=np.random.default_rng(3), **kw)
+        assert np.array_equal(ids, ids_ref) and np.array_equal(bgr, bgr_ref)
+        assert np.array_equal(truth, ids_ref)
+
+
+def test_kernel_homography_sums_as_numpy_matmul() -> None:
+    from safeland.sim import _render_kernels as kern
+
+    orders = render_mod._matmul_orders()
+    assert orders is not None
+    rng = np.random.default_rng(5)
+    for n in (1, 2, 3, 9, 81, 1000):
+        Hm = rng.normal(size=(3, 3)) * 10.0 ** rng.uniform(-3, 3, size=(3, 3))
+        uv1 = np.ones((3, n))
+        uv1[0], uv1[1] = rng.integers(0, 640, n), rng.integers(0, 480, n)
+        got = kern.apply_h(Hm, uv1[0], uv1[1], orders[0] if n == 1 else orders[1])
+        assert np.array_equal(got, Hm @ uv1)
