@@ -268,9 +268,16 @@ def _people_cases() -> list[tuple[PinholeCamera, np.ndarray, np.ndarray, float]]
     return cases
 
 
+def _require_compiled_people() -> None:
+    """Skip where numpy's matmul sums in none of the kernel's orders (another BLAS): there the
+    renderer paints people with numpy itself, and there is no compiled path to compare."""
+    if render_mod._matmul_orders() is None:
+        pytest.skip("numpy's matmul sums in none of the kernel's orders here: numpy paints people")
+
+
 def test_fast_people_painting_equals_numpy_bit_for_bit() -> None:
     w = World.generate(1, "urban", size_m=120.0)
-    assert render_mod._matmul_orders() is not None  # the compiled path runs (OpenBLAS on x86)
+    _require_compiled_people()  # on x86 with numpy's OpenBLAS the compiled path runs
     n_drawn = n_tiny = 0
     for cam, T, ppl, radius in _people_cases():
         Hm = render_mod._ground_homography(w, cam, T)
@@ -293,6 +300,7 @@ def test_fast_people_painting_equals_numpy_bit_for_bit() -> None:
 def test_fast_people_painting_on_the_disc_edge() -> None:
     # a pixel's ground point (numpy's) exactly on the disc's edge: an ulp in the homography's
     # sums or the distance flips it, so these catch a kernel summing in another order
+    _require_compiled_people()
     w = World.generate(1, "urban", size_m=120.0)
     x0, y0 = w.origin_xy_m
     rng = np.random.default_rng(2)
@@ -337,6 +345,7 @@ def test_render_with_fast_people_equals_numpy(monkeypatch: pytest.MonkeyPatch) -
 def test_kernel_homography_sums_as_numpy_matmul() -> None:
     from safeland.sim import _render_kernels as kern
 
+    _require_compiled_people()
     orders = render_mod._matmul_orders()
     assert orders is not None
     rng = np.random.default_rng(5)
