@@ -28,52 +28,96 @@ UNKNOWN = 255
 _EPS = 1e-12
 
 
+#: image rows `prepare_likelihood` handles at once (longer contiguous runs per class plane)
+_LIK_ROWS = 8
+#: the least float32 above 1e30 (float64): `x >= _BIG` is `x > 1e30` for a float32 x, compared
+#: in float32 (no conversion to float64 in the vector loop)
+_BIG = np.float32(1e30)
+
+
 @njit(cache=True, nogil=True)
 def prepare_likelihood(probs, person_rule, out):
     """Softmax (C, h, w) -> likelihood (h, w, C): NaN -> 0, negative -> 0, +inf -> 1, and the
     conservative person rule where the argmax (first maximum, as np.argmax) is person:
-    person_rule 1 ("literal") sets L[person] = 1; 2 ("certain") also zeroes the other classes."""
+    person_rule 1 ("literal") sets L[person] = 1; 2 ("certain") also zeroes the other classes.
+
+    `_LIK_ROWS` image rows at a time: sanitised class-major into a buffer (`_clean_run`, which
+    vectorises across pixels), the person rule there, then the (C, n) -> (n, C) transpose, 8
+    pixels by 20 classes at a time in vector registers (`_transpose_8x20`) where C == NC (a
+    plain loop moves them one float at a time, and was half the kernel's time). It only
+    selects and moves values, so they are the per-pixel loops' bit for bit. probs and out must
+    be C-contiguous.
+    """
     C = probs.shape[0]
     h = probs.shape[1]
     w = probs.shape[2]
-    rowbuf = np.empty((C, w), dtype=np.float32)
-    lmax = np.empty(w, dtype=np.float32)
-    amax = np.empty(w, dtype=np.int32)
-    for v in range(h):
-        _clean_row(probs, v, rowbuf, lmax, amax)
-        orow = out[v]
-        for u in range(w):
-            for k in range(C):
-                orow[u, k] = rowbuf[k, u]
+    m = _LIK_ROWS * w
+    flat = probs.reshape(C, h * w)
+    oflat = out.reshape(-1)
+    buf = np.empty(C * m, dtype=np.float32)  # (C, m): class k of the run's pixel u at k*m + u
+    lmax = np.empty((2, m), dtype=np.float32)
+    amax = np.empty((2, m), dtype=np.int32)
+    for v0 in range(0, h, _LIK_ROWS):
+        b = v0 * w
+        n = min(_LIK_ROWS, h - v0) * w
+        lmax[0, :n] = np.float32(-1.0)
+        amax[0, :n] = 0
+        for k in range(C):
+            p = k & 1
+            _clean_run(
+                flat[k, b : b + n],
+                buf[k * m : k * m + n],
+                lmax[p, :n],
+                lmax[1 - p, :n],
+                amax[p, :n],
+                amax[1 - p, :n],
+                np.int32(k),
+            )
         if person_rule > 0:
-            for u in range(w):
-                if amax[u] == PERSON and orow[u, PERSON] > 0:
-                    if person_rule == 2:
-                        for k in range(C):
-                            orow[u, k] = 0.0
-                    orow[u, PERSON] = 1.0
+            _person_rule_run(buf, m, amax[C & 1], n, person_rule)
+        u = 0
+        if C == NC:
+            while u + 8 <= n:
+                _transpose_8x20(buf, u, m, oflat, (b + u) * NC)  # type: ignore[call-arg]
+                u += 8
+        for uu in range(u, n):
+            o = (b + uu) * C
+            for k in range(C):
+                oflat[o + k] = buf[k * m + uu]
 
 
 @njit(cache=True, nogil=True)
-def _clean_row(probs, v, rowbuf, lmax, amax):
-    """Image row v, class-major (vectorises across pixels): sanitised values into rowbuf (C, w),
-    running maximum and first argmax per pixel into lmax / amax."""
-    C = probs.shape[0]
-    w = probs.shape[2]
-    for u in range(w):
-        lmax[u] = np.float32(-1.0)
-        amax[u] = 0
-    for k in range(C):
-        src = probs[k, v]
-        dst = rowbuf[k]
-        for u in range(w):
-            lv = src[u]
-            lv = np.float32(0.0) if (lv != lv or lv < 0) else lv
-            lv = np.float32(1.0) if lv > 1e30 else lv
-            dst[u] = lv
-            gt = lv > lmax[u]
-            lmax[u] = lv if gt else lmax[u]
-            amax[u] = k if gt else amax[u]
+def _clean_run(src, dst, lmax_in, lmax_out, amax_in, amax_out, k):
+    """One class plane's run of pixels: sanitised values into dst, running maximum and first
+    argmax (a strict > keeps the first class) from (lmax_in, amax_in) into (lmax_out, amax_out).
+    Separate in and out buffers (the caller swaps them per class): updating one in place
+    compiles to masked loads and stores, which are slow on x86."""
+    for u in range(src.shape[0]):
+        lv = src[u]
+        lv = np.float32(0.0) if (lv != lv or lv < 0) else lv
+        lv = np.float32(1.0) if lv >= _BIG else lv
+        dst[u] = lv
+        mv = lmax_in[u]
+        gt = lv > mv
+        lmax_out[u] = lv if gt else mv
+        amax_out[u] = k if gt else amax_in[u]
+
+
+@njit(cache=True, nogil=True)
+def _person_rule_run(buf, m, amax, n, person_rule):
+    """The person rule on the class-major buffer (class k of pixel u at k*m + u)."""
+    C = buf.shape[0] // m
+    hits = 0
+    for u in range(n):
+        hits += amax[u] == PERSON
+    if hits == 0:
+        return
+    for u in range(n):
+        if amax[u] == PERSON and buf[PERSON * m + u] > 0:
+            if person_rule == 2:
+                for k in range(C):
+                    buf[k * m + u] = 0.0
+            buf[PERSON * m + u] = 1.0
 
 
 # -- explicit SIMD for one cell's 20 classes (16 + 4 lanes) -------------------------------------
@@ -143,6 +187,63 @@ def _load(builder, p, off, vt):
 def _store(builder, v, p, off):
     q = builder.gep(p, [ir.Constant(_I64, off)])
     builder.store(v, builder.bitcast(q, v.type.as_pointer()), align=4)
+
+
+def _transpose8(builder, vs):
+    """8 vectors of 8 lanes -> their 8 columns (unpack, shuffle, 128-bit permute stages)."""
+
+    def shuf(a, b, mask):
+        return builder.shuffle_vector(a, b, ir.Constant(ir.VectorType(_I32, 8), mask))
+
+    lo, hi = [0, 8, 1, 9, 4, 12, 5, 13], [2, 10, 3, 11, 6, 14, 7, 15]
+    t = []
+    for i in range(0, 8, 2):
+        t += [shuf(vs[i], vs[i + 1], lo), shuf(vs[i], vs[i + 1], hi)]
+    lo2, hi2 = [0, 1, 8, 9, 4, 5, 12, 13], [2, 3, 10, 11, 6, 7, 14, 15]
+    s = []
+    for i in (0, 4):
+        s += [
+            shuf(t[i], t[i + 2], lo2),
+            shuf(t[i], t[i + 2], hi2),
+            shuf(t[i + 1], t[i + 3], lo2),
+            shuf(t[i + 1], t[i + 3], hi2),
+        ]
+    lo4, hi4 = [0, 1, 2, 3, 8, 9, 10, 11], [4, 5, 6, 7, 12, 13, 14, 15]
+    cols = [shuf(s[i], s[i + 4], lo4) for i in range(4)]
+    cols += [shuf(s[i], s[i + 4], hi4) for i in range(4)]
+    return cols
+
+
+@intrinsic
+def _transpose_8x20(typingctx, src, sbase, sstride, dst, dbase):
+    """dst[dbase + 20 p + k] = src[sbase + k sstride + p] for 8 pixels p and 20 classes k: 20
+    vector loads, shuffles, 24 vector stores (numba's loops move them one float at a time)."""
+    sig = types.none(src, sbase, sstride, dst, dbase)
+    v8 = ir.VectorType(_F32, 8)
+
+    def codegen(context, builder, signature, args):
+        src_v, sbase_v, sstride_v, dst_v, dbase_v = args
+        sp = builder.gep(
+            context.make_array(signature.args[0])(context, builder, src_v).data, [sbase_v]
+        )
+        dp = builder.gep(
+            context.make_array(signature.args[3])(context, builder, dst_v).data, [dbase_v]
+        )
+        rows = []
+        for k in range(NC):
+            q = builder.gep(sp, [builder.mul(sstride_v, ir.Constant(sstride_v.type, k))])
+            rows.append(builder.load(builder.bitcast(q, v8.as_pointer()), align=4))
+        zero = ir.Constant(v8, [0.0] * 8)
+        c0 = _transpose8(builder, rows[0:8])
+        c1 = _transpose8(builder, rows[8:16])
+        c2 = _transpose8(builder, rows[16:20] + [zero] * 4)
+        for p in range(8):
+            _store(builder, c0[p], dp, NC * p)
+            _store(builder, c1[p], dp, NC * p + 8)
+            _store(builder, _lanes(builder, c2[p], 0, 4), dp, NC * p + 16)
+        return context.get_dummy_value()
+
+    return sig, codegen
 
 
 @intrinsic
@@ -400,40 +501,64 @@ def _classify_run(
 
 
 @njit(cache=True, nogil=True)
-def block_fractions(ids, factor, dynamic_priority, out):
+def block_fractions(ids, words, factor, per_block, rep, dynamic_priority, out):
     """Class ids (H, W) -> class fractions over factor x factor blocks, written to out (C, h, w).
 
     Ids >= C (unlabelled) count for nothing. `dynamic_priority` lists dynamic classes, most
     important first; a block holding any pixel of one of them becomes that class with
     probability 1 (empty list: plain fractions).
 
-    Most blocks of a rendered frame hold one class, so those skip the histogram; and `out` is
-    zeroed once, so a block writes only its non-zero fractions (half the time of writing all 20).
+    `words` is the same memory as `ids` (cropped to the block grid, C-contiguous) read as
+    unsigned words of `per_block` words to a block row each (a word holds a power of two ids,
+    at most 8, dividing `factor`), `rep` the word of all ids 1 (0x0101...). Most blocks of a
+    rendered frame hold one id: a block is of one id when each of its words is its first id
+    times `rep` and they all equal its first word, tested for a whole block row at once, a
+    word at a time (loops the compiler vectorises). Each fraction plane row is then written
+    once, contiguously (1 where the block is of that class, else 0), in place of zeroing all of
+    `out` and scattering the ones; only the other (mixed) blocks count their ids.
     """
+    C = out.shape[0]
     h = out.shape[1]
     w = out.shape[2]
-    out[:] = 0.0
+    n_words = w * per_block
     cnt = np.zeros(256, dtype=np.int32)  # per-id counts of a mixed block, reset after each
+    word_ok = np.empty(n_words, dtype=np.bool_)  # one id in the word, the same down the block
+    lab = np.empty(w, dtype=np.int32)  # the block's id when it holds one, else -1
+    oflat = out.reshape(-1)
+    low = np.uint64(255)
     for r in range(h):
         y0 = r * factor
+        top = words[y0]
+        for j in range(n_words):
+            t = np.uint64(top[j])
+            word_ok[j] = t == (t & low) * rep
+        for y in range(y0 + 1, y0 + factor):
+            row = words[y]
+            for j in range(n_words):
+                word_ok[j] &= row[j] == top[j]
+        if per_block == 1:
+            for c in range(w):
+                lab[c] = np.int32(np.uint64(top[c]) & low) if word_ok[c] else np.int32(-1)
+        else:
+            for c in range(w):
+                j0 = c * per_block
+                u = True
+                for j in range(j0, j0 + per_block):
+                    u &= word_ok[j] & (top[j] == top[j0])
+                lab[c] = np.int32(np.uint64(top[j0]) & low) if u else np.int32(-1)
+        # one class (dynamic or not) fills the block: fraction 1 (an id >= C: all 0)
+        # (flat indices: a row view per plane would cost a reference count update each)
+        for k in range(C):
+            o = (k * h + r) * w
+            for c in range(w):
+                oflat[o + c] = np.float32(1.0) if lab[c] == k else np.float32(0.0)
         for c in range(w):
-            x0 = c * factor
-            v0 = ids[y0, x0]
-            if _block_uniform(ids, y0, x0, factor, v0):
-                # one class (dynamic or not) fills the block: fraction 1 (no class: all 0)
-                if v0 < out.shape[0]:
-                    out[v0, r, c] = 1.0
+            if lab[c] >= 0:
+                continue
+            if factor == 4:  # the usual factor, as a constant: loops the compiler unrolls
+                _mixed_block(ids, y0, c * 4, 4, dynamic_priority, cnt, out, r, c)
             else:
-                _mixed_block(ids, y0, x0, factor, dynamic_priority, cnt, out, r, c)
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _block_uniform(ids, y0, x0, factor, v0):
-    for y in range(y0, y0 + factor):
-        for x in range(x0, x0 + factor):
-            if ids[y, x] != v0:
-                return False
-    return True
+                _mixed_block(ids, y0, c * factor, factor, dynamic_priority, cnt, out, r, c)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -453,9 +578,8 @@ def _mixed_block(ids, y0, x0, factor, dynamic_priority, cnt, out, r, c):
         out[winner, r, c] = 1.0
     else:
         inv = np.float32(1.0 / (factor * factor))
-        for k in range(C):
-            if cnt[k] > 0:
-                out[k, r, c] = cnt[k] * inv
+        for k in range(C):  # no branch: a count of 0 writes the 0.0 already there
+            out[k, r, c] = cnt[k] * inv
     for y in range(y0, y0 + factor):  # only the ids this block touched
         for x in range(x0, x0 + factor):
             cnt[ids[y, x]] = 0

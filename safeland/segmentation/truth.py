@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -20,6 +21,8 @@ __all__ = ["TruthSegmenter", "one_hot_downsample"]
 #: dynamic classes, most important first (person wins a block it shares with a vehicle)
 _DYNAMIC_PRIORITY = np.asarray(DYNAMIC_CLASSES, dtype=np.int64)
 _NONE = np.zeros(0, dtype=np.int64)
+#: unsigned word of 1, 2, 4 or 8 ids, as `block_fractions` compares them
+_WORDS = {1: np.uint8, 2: np.uint16, 4: np.uint32, 8: np.uint64}
 
 
 def one_hot_downsample(
@@ -40,7 +43,13 @@ def one_hot_downsample(
         raise SegmentationError(f"truth: image {W}x{H} too small for 1/{factor}")
     probs = np.empty((NUM_CLASSES, h, w), dtype=np.float32)
     priority = _DYNAMIC_PRIORITY if conservative_dynamic else _NONE
-    _kernels.block_fractions(np.ascontiguousarray(ids, dtype=np.uint8), factor, priority, probs)
+    # the block grid's ids, read a machine word (the most ids, a power of two, that divides the
+    # block width, at most 8) at a time by the kernel
+    ids = np.ascontiguousarray(ids[: h * factor, : w * factor], dtype=np.uint8)
+    per_word = math.gcd(factor, 8)
+    words = ids.view(_WORDS[per_word])
+    rep = np.uint64(((1 << (8 * per_word)) - 1) // 255)  # 0x0101...
+    _kernels.block_fractions(ids, words, factor, factor // per_word, rep, priority, probs)
     return probs
 
 
