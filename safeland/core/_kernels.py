@@ -618,14 +618,16 @@ def track_still(
     for k in range(active.shape[0]):
         active_out[m] = active[k]
         m += 1
+    # membership by table (one load a cell; the loop over `watched` per cell cost 4x as much)
+    is_watched = np.zeros(256, dtype=np.bool_)
+    for x in watched:
+        is_watched[x] = True
     for r in range(r0, r1):
         rr = (j0 + r) % n
+        crow = classes[r]
+        orow = observed[r]
         for c in range(c0, c1):
-            v = classes[r, c]
-            hit = False
-            for x in watched:
-                hit |= v == x
-            if hit and observed[r, c]:
+            if is_watched[crow[c]] and orow[c]:
                 cc = (i0 + c) % n
                 if first[rr, cc] < 0:
                     first[rr, cc] = now_ns
@@ -658,6 +660,39 @@ def track_still(
         out_cols[:kept].copy(),
         out_secs[:kept].copy(),
     )
+
+
+@njit(cache=True, nogil=True)
+def class_bounds(classes, ids, out):
+    """Bounding box of each class of `ids` in a (h, w) uint8 class map, one pass over the map:
+    out[k] = (first row, last row + 1, first col, last col + 1) of ids[k], or (0, 0, 0, 0)
+    when absent (what `np.flatnonzero((classes == id).any(axis=1 / 0))` bounds)."""
+    h = classes.shape[0]
+    w = classes.shape[1]
+    slot = np.full(256, -1, dtype=np.int64)
+    for k in range(ids.shape[0]):
+        slot[ids[k]] = k
+        out[k, 0] = h
+        out[k, 1] = 0
+        out[k, 2] = w
+        out[k, 3] = 0
+    for r in range(h):
+        row = classes[r]
+        for c in range(w):
+            k = slot[row[c]]
+            if k >= 0:
+                if r < out[k, 0]:
+                    out[k, 0] = r
+                out[k, 1] = r + 1
+                if c < out[k, 2]:
+                    out[k, 2] = c
+                if c + 1 > out[k, 3]:
+                    out[k, 3] = c + 1
+    for k in range(ids.shape[0]):
+        if out[k, 1] == 0:
+            out[k, 0] = 0
+            out[k, 2] = 0
+            out[k, 3] = 0
 
 
 @njit(cache=True, nogil=True)

@@ -86,6 +86,28 @@ def _clearance_m(mask: npt.NDArray[np.bool_], cell_m: float) -> npt.NDArray[np.f
     return out
 
 
+def _class_boxes(
+    classes: npt.NDArray[np.uint8], ids: Sequence[int]
+) -> dict[int, tuple[int, int, int, int]]:
+    """{class id: (r0, r1, c0, c1)} of each of `ids` present in the map: the rows and columns
+    where `classes == id` has a cell (one compiled pass over a uint8 map for all ids)."""
+    wanted = sorted({int(c) for c in ids})
+    if classes.dtype == np.uint8 and classes.ndim == 2 and all(0 <= c < 256 for c in wanted):
+        bounds = np.empty((len(wanted), 4), dtype=np.int64)
+        _kernels.class_bounds(
+            np.ascontiguousarray(classes), np.asarray(wanted, dtype=np.uint8), bounds
+        )
+        return {c: (r0, r1, c0, c1) for c, (r0, r1, c0, c1) in zip(wanted, bounds.tolist()) if r1}
+    out = {}
+    for c in wanted:
+        hit = classes == c
+        rows = np.flatnonzero(hit.any(axis=1))
+        if rows.size:
+            cols = np.flatnonzero(hit.any(axis=0))
+            out[c] = (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1)
+    return out
+
+
 def find_candidates(
     snapshot: MapSnapshot,
     *,
@@ -100,15 +122,14 @@ def find_candidates(
         raise InvalidInputError(f"spots: r_safe must be positive, got {r_safe_m}")
     classes = snapshot.classes
     out: list[LandingSpot] = []
+    boxes = _class_boxes(classes, safe_classes)
     for c in safe_classes:
-        mask_full = classes == c
-        rows = np.flatnonzero(mask_full.any(axis=1))
-        if rows.size == 0:
+        box = boxes.get(int(c))
+        if box is None:
             continue
-        cols = np.flatnonzero(mask_full.any(axis=0))
         # work on the class's bounding box: everything outside it is border anyway
-        r0, c0 = int(rows[0]), int(cols[0])
-        mask = mask_full[r0 : int(rows[-1]) + 1, c0 : int(cols[-1]) + 1]
+        r0, r1, c0, c1 = box
+        mask = classes[r0:r1, c0:c1] == c
         clearance = _clearance_m(mask, snapshot.cell_m)
         good = clearance >= r_safe_m
         if not good.any():

@@ -256,3 +256,30 @@ def test_the_zone_reports_people_seen_in_it_within_the_last_second_even_when_mis
     assert not z.has_dynamic and z.reason() == ""  # what the map shows now is grass
     z = check_zone(snap, 0.0, 0.0, **{**kw, "r_safe_m": 1.5})
     assert z.recent_dynamic_cells == 0 and not z.had_dynamic
+
+
+def test_class_boxes_match_the_numpy_bounds() -> None:
+    """The one-pass class boxes that `find_candidates` crops to equal numpy's any/flatnonzero
+    bounds, for present and absent classes, on uint8 maps and on a map of another dtype."""
+    from safeland.core.spots import _class_boxes
+
+    def numpy_boxes(classes: np.ndarray, ids: list[int]) -> dict:
+        out = {}
+        for c in ids:
+            hit = classes == c
+            rows, cols = np.flatnonzero(hit.any(axis=1)), np.flatnonzero(hit.any(axis=0))
+            if rows.size:
+                out[c] = (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1)
+        return out
+
+    rng = np.random.default_rng(4)
+    for k in range(60):
+        h, w = int(rng.integers(1, 90)), int(rng.integers(1, 90))
+        classes = rng.choice(np.array([0, 1, 3, 4, 9, 255], np.uint8), size=(h, w))
+        classes[rng.random((h, w)) < rng.uniform(0, 1)] = 255  # sparse classes too
+        ids = [3, 4, 4, 7] if k % 2 else [4, 3]  # a duplicate and an absent class
+        assert _class_boxes(classes, ids) == numpy_boxes(classes, sorted(set(ids)))
+        wide = classes.astype(np.int32)
+        assert _class_boxes(wide, ids) == numpy_boxes(wide, sorted(set(ids)))
+    empty = np.full((5, 6), 255, np.uint8)
+    assert _class_boxes(empty, [3, 4]) == {}
