@@ -750,3 +750,140 @@ def clearance_from_distance(dt, mask, cell_m, out):
                 out[r, c] = v if v > zero else zero
             else:
                 out[r, c] = zero
+
+
+@njit(cache=True, nogil=True)
+def zone_check(
+    classes,
+    r0,
+    r1,
+    c0,
+    c1,
+    oy,
+    ox,
+    cell,
+    x_m,
+    y_m,
+    rs2,
+    ro2,
+    dyn_t,
+    safe_t,
+    near_t,
+    ring_on,
+    s_rows,
+    s_cols,
+    s_sec,
+    has_still,
+    stand_on,
+    thr,
+    out,
+):
+    """`safeland.core.spots.check_zone` over the block rows [r0, r1) x cols [c0, c1) in one pass.
+
+    out (int64[8]) <- unsafe, dynamic, unknown, dynamic class (-1: none), near cells, flat
+    index of the nearest dynamic or ring cell in the block (-1: none), recent; returns that
+    cell's squared distance. The distances are the numpy reference's (same operation order)."""
+    h = r1 - r0
+    w = c1 - c0
+    sec = np.full((h, w), np.float32(-1.0))
+    if has_still:
+        for i in range(s_rows.shape[0]):
+            r = s_rows[i]
+            c = s_cols[i]
+            if r >= r0 and r < r1 and c >= c0 and c < c1:
+                sec[r - r0, c - c0] = s_sec[i]
+    xs = np.empty(w)
+    for j in range(w):
+        xs[j] = ox + (np.float64(c0 + j) + 0.5) * cell - x_m
+    ring = np.zeros((h, w), np.uint8)
+    counts = np.zeros(256, np.int64)
+    unsafe = 0
+    dyn = 0
+    unknown = 0
+    recent = 0
+    n_ring = 0
+    best = np.inf
+    best_k = -1
+    for i in range(h):
+        y = oy + (np.float64(r0 + i) + 0.5) * cell - y_m
+        y2 = y * y
+        for j in range(w):
+            x = xs[j]
+            d2 = y2 + x * x
+            v = classes[r0 + i, c0 + j]
+            if d2 <= rs2:
+                if v == 255:
+                    unknown += 1
+                elif not safe_t[v]:
+                    unsafe += 1
+                if dyn_t[v]:
+                    dyn += 1
+                    counts[v] += 1
+                    if d2 < best:
+                        best = d2
+                        best_k = i * w + j
+                if sec[i, j] >= 0.0:
+                    recent += 1
+            elif ring_on and d2 <= ro2 and near_t[v]:
+                ring[i, j] = 1
+                n_ring += 1
+    if n_ring > 0 and stand_on:
+        # blobs (8-connected) of watched cells holding a cell seen still for thr or longer
+        seen = np.zeros((h, w), np.uint8)
+        stack = np.empty(h * w, np.int64)
+        for i in range(h):
+            for j in range(w):
+                if seen[i, j] or not near_t[classes[r0 + i, c0 + j]] or not sec[i, j] >= thr:
+                    continue
+                seen[i, j] = 1
+                top = 0
+                stack[top] = i * w + j
+                top += 1
+                while top > 0:
+                    top -= 1
+                    k = stack[top]
+                    a = k // w
+                    b = k - a * w
+                    for da in range(-1, 2):
+                        aa = a + da
+                        if aa < 0 or aa >= h:
+                            continue
+                        for db in range(-1, 2):
+                            bb = b + db
+                            if bb < 0 or bb >= w or seen[aa, bb]:
+                                continue
+                            if near_t[classes[r0 + aa, c0 + bb]]:
+                                seen[aa, bb] = 1
+                                stack[top] = aa * w + bb
+                                top += 1
+        for i in range(h):
+            for j in range(w):
+                if ring[i, j] and seen[i, j]:
+                    ring[i, j] = 0
+                    n_ring -= 1
+    if n_ring > 0:
+        for i in range(h):
+            y = oy + (np.float64(r0 + i) + 0.5) * cell - y_m
+            y2 = y * y
+            for j in range(w):
+                if ring[i, j]:
+                    x = xs[j]
+                    d2 = y2 + x * x
+                    k = i * w + j
+                    if d2 < best or (d2 == best and k < best_k):
+                        best = d2
+                        best_k = k
+    dyn_cls = -1
+    top_n = 0
+    for v in range(256):
+        if counts[v] > top_n:
+            top_n = counts[v]
+            dyn_cls = v
+    out[0] = unsafe
+    out[1] = dyn
+    out[2] = unknown
+    out[3] = dyn_cls
+    out[4] = n_ring
+    out[5] = best_k
+    out[6] = recent
+    return best

@@ -241,6 +241,14 @@ def _is_in(ids: npt.NDArray[np.uint8], classes: Sequence[int]) -> npt.NDArray[np
     return _class_table(tuple(classes))[ids]
 
 
+#: empty stand-ins for the kernel when there is no guard ring or no still-cell list
+_NO_CLASSES = np.zeros(256, dtype=bool)
+_NO_CLASSES.flags.writeable = False
+_NO_ROWS = np.zeros(0, dtype=np.int32)
+_NO_SECONDS = np.zeros(0, dtype=np.float32)
+_F32_MAX = float(np.finfo(np.float32).max)
+
+
 def check_zone(
     snapshot: MapSnapshot,
     x_m: float,
@@ -261,6 +269,100 @@ def check_zone(
     has seen occupied for `still_s` or longer (`MapSnapshot.still`) is someone standing still
     and does not count in the ring; inside r_safe everyone counts.
     """
+    if not (near_m >= 0.0 and math.isfinite(near_m)):
+        raise ValueError(f"check_zone: near_m must be finite and >= 0, got {near_m!r}")
+    classes = snapshot.classes
+    still = snapshot.still
+    stand_on = still is not None and math.isfinite(still_s)
+    if (
+        classes.dtype != np.uint8
+        or classes.ndim != 2
+        or (stand_on and not abs(still_s) <= _F32_MAX)
+        or (
+            still is not None
+            and not (
+                still.rows.dtype == np.int32
+                and still.cols.dtype == np.int32
+                and still.seconds.dtype == np.float32
+            )
+        )
+    ):
+        return _check_zone_numpy(
+            snapshot,
+            x_m,
+            y_m,
+            r_safe_m=r_safe_m,
+            safe_classes=safe_classes,
+            dynamic_classes=dynamic_classes,
+            near_m=near_m,
+            near_classes=near_classes,
+            still_s=still_s,
+        )
+    n_rows, n_cols = classes.shape
+    cell = snapshot.cell_m
+    r_out_m = r_safe_m + near_m
+    rad = int(math.ceil(r_out_m / cell)) + 1
+    rc, cc = snapshot.cell_of(x_m, y_m)
+    r0, r1 = max(rc - rad, 0), min(rc + rad + 1, n_rows)
+    c0, c1 = max(cc - rad, 0), min(cc + rad + 1, n_cols)
+    if r1 <= r0 or c1 <= c0:
+        return ZoneCheck(0, 0, 0, in_map=False)
+    ring_on = near_m > 0.0 and len(near_classes) > 0
+    out = np.empty(8, dtype=np.int64)
+    best = _kernels.zone_check(
+        classes,
+        r0,
+        r1,
+        c0,
+        c1,
+        float(snapshot.origin_xy_m[1]),
+        float(snapshot.origin_xy_m[0]),
+        float(cell),
+        float(x_m),
+        float(y_m),
+        float(r_safe_m * r_safe_m),
+        float(r_out_m * r_out_m),
+        _class_table(tuple(dynamic_classes)),
+        _class_table(tuple(safe_classes)),
+        _class_table(tuple(near_classes)) if ring_on else _NO_CLASSES,
+        ring_on,
+        still.rows if still is not None else _NO_ROWS,
+        still.cols if still is not None else _NO_ROWS,
+        still.seconds if still is not None else _NO_SECONDS,
+        still is not None,
+        stand_on,
+        np.float32(still_s) if stand_on else np.float32(0.0),
+        out,
+    )
+    k = int(out[5])
+    return ZoneCheck(
+        unsafe_cells=int(out[0]),
+        dynamic_cells=int(out[1]),
+        unknown_cells=int(out[2]),
+        in_map=True,
+        dynamic_class=int(out[3]) if out[3] >= 0 else None,
+        near_dynamic_cells=int(out[4]),
+        nearest_dynamic_m=float(math.sqrt(float(best))) if k >= 0 else None,
+        nearest_dynamic_class=int(classes[r0 + k // (c1 - c0), c0 + k % (c1 - c0)])
+        if k >= 0
+        else None,
+        recent_dynamic_cells=int(out[6]),
+    )
+
+
+def _check_zone_numpy(
+    snapshot: MapSnapshot,
+    x_m: float,
+    y_m: float,
+    *,
+    r_safe_m: float,
+    safe_classes: Sequence[int],
+    dynamic_classes: Sequence[int] = DYNAMIC_CLASSES,
+    near_m: float = 0.0,
+    near_classes: Sequence[int] = (),
+    still_s: float = math.inf,
+) -> ZoneCheck:
+    """`check_zone` in plain numpy: the reference (tests) and the fallback for other inputs."""
     if not (near_m >= 0.0 and math.isfinite(near_m)):
         raise ValueError(f"check_zone: near_m must be finite and >= 0, got {near_m!r}")
     n_rows, n_cols = snapshot.classes.shape
