@@ -489,6 +489,72 @@ def classify_unroll(
 
 
 @njit(cache=True, nogil=True)
+def classify_unroll_window(
+    best,
+    best_cls,
+    person,
+    last_obs,
+    observed,
+    ring_rows,
+    ring_cols,
+    frame_index,
+    alpha,
+    threshold,
+    r_lo,
+    r_hi,
+    c_lo,
+    c_hi,
+    out_cls,
+    out_obs,
+):
+    """`classify_unroll` on map rows [r_lo, r_hi) x columns [c_lo, c_hi) only; every other cell
+    is written UNKNOWN / not observed (the caller vouches that they hold no evidence)."""
+    n = best.shape[0]
+    a32 = np.float32(alpha)
+    thr = np.float32(threshold)
+    s0 = ring_cols[0]
+    split = n - s0
+    a1 = min(c_hi, split)  # map columns [c_lo, a1) read ring columns s0 + c
+    b0 = max(c_lo, split)  # map columns [b0, c_hi) read ring columns c - split
+    for r in range(n):
+        if r < r_lo or r >= r_hi or c_hi <= c_lo:
+            out_cls[r, :] = np.uint8(UNKNOWN)
+            out_obs[r, :] = False
+            continue
+        out_cls[r, :c_lo] = np.uint8(UNKNOWN)
+        out_obs[r, :c_lo] = False
+        out_cls[r, c_hi:] = np.uint8(UNKNOWN)
+        out_obs[r, c_hi:] = False
+        rr = ring_rows[r]
+        if a1 > c_lo:
+            _classify_run(
+                best[rr, s0 + c_lo : s0 + a1],
+                best_cls[rr, s0 + c_lo : s0 + a1],
+                person[rr, s0 + c_lo : s0 + a1],
+                last_obs[rr, s0 + c_lo : s0 + a1],
+                observed[rr, s0 + c_lo : s0 + a1],
+                out_cls[r, c_lo:a1],
+                out_obs[r, c_lo:a1],
+                frame_index,
+                a32,
+                thr,
+            )
+        if c_hi > b0:
+            _classify_run(
+                best[rr, b0 - split : c_hi - split],
+                best_cls[rr, b0 - split : c_hi - split],
+                person[rr, b0 - split : c_hi - split],
+                last_obs[rr, b0 - split : c_hi - split],
+                observed[rr, b0 - split : c_hi - split],
+                out_cls[r, b0:c_hi],
+                out_obs[r, b0:c_hi],
+                frame_index,
+                a32,
+                thr,
+            )
+
+
+@njit(cache=True, nogil=True)
 def _classify_run(
     best, best_cls, person, last_obs, observed, out_cls, out_obs, frame_index, a32, thr
 ):

@@ -272,6 +272,9 @@ class GroundMap:
         self._lik = np.empty((0, 0, NUM_CLASSES), dtype=np.float32)
         #: the latest frame's footprint block (map coordinates), for the stillness tracking
         self._block: tuple[int, int, int, int] | None = None
+        #: world cell box (i_lo, i_hi, j_lo, j_hi), half-open, holding every cell fused since it
+        #: was last cleared (a superset; None: no cell holds evidence); `_classify` reads only it
+        self._evidence: tuple[int, int, int, int] | None = None
         #: ring coordinates: first and latest stamp_ns a person or animal was seen on the cell
         #: while it went on showing one (first -1: nobody)
         self._still_first = np.full((n, n), -1, dtype=np.int64)
@@ -302,6 +305,11 @@ class GroundMap:
             return (0, 0)
         self._clear_entering(old[0], new[0], axis=1)
         self._clear_entering(old[1], new[1], axis=0)
+        if self._evidence is not None:  # cells off the map are cleared before they come back
+            i_lo, i_hi, j_lo, j_hi = self._evidence
+            i_lo, i_hi = max(i_lo, new[0]), min(i_hi, new[0] + self.n)
+            j_lo, j_hi = max(j_lo, new[1]), min(j_hi, new[1] + self.n)
+            self._evidence = (i_lo, i_hi, j_lo, j_hi) if i_lo < i_hi and j_lo < j_hi else None
         return (new[0] - old[0], new[1] - old[1])
 
     def _clear_entering(self, old0: int, new0: int, *, axis: int) -> None:
@@ -369,6 +377,7 @@ class GroundMap:
         self.observed_cells = 0
         self._block = block
         if block is not None:
+            self._grow_evidence(block)
             self.observed_cells = self._fuse_block(obs, block)
         t3 = perf_counter()
         self.z_ground_m, self.stamp_ns = obs.z_ground_m, stamp_ns
@@ -377,6 +386,16 @@ class GroundMap:
             "footprint": (t2 - t1) * 1e3,
             "fuse": (t3 - t2) * 1e3,
         }
+
+    def _grow_evidence(self, block: tuple[int, int, int, int]) -> None:
+        assert self.origin_ij is not None
+        i0, j0 = self.origin_ij
+        r0, r1, c0, c1 = block
+        box = (i0 + c0, i0 + c1, j0 + r0, j0 + r1)
+        if self._evidence is not None:
+            e = self._evidence
+            box = (min(e[0], box[0]), max(e[1], box[1]), min(e[2], box[2]), max(e[3], box[3]))
+        self._evidence = box
 
     def _fuse_block(self, obs: Observation, block: tuple[int, int, int, int]) -> int:
         assert self.origin_ij is not None
@@ -447,6 +466,35 @@ class GroundMap:
         out_cls = np.empty((self.n, self.n), dtype=np.uint8)
         out_obs = np.empty((self.n, self.n), dtype=bool)
         idx = np.arange(self.n)
+        thr = self.map_cfg.evidence_threshold
+        alpha = self.fusion_cfg.alpha
+        if np.float32(thr) > 0 and 0 <= np.float32(alpha) < np.inf and self.origin_ij is not None:
+            # a cell never fused since it was cleared (best = person = 0, not observed, age >= 0)
+            # is UNKNOWN: eff = -alpha * age <= 0 < thr; only the evidence box is classified
+            r_lo = r_hi = c_lo = c_hi = 0
+            if self._evidence is not None:
+                i_lo, i_hi, j_lo, j_hi = self._evidence
+                c_lo, c_hi = max(i_lo - i0, 0), min(i_hi - i0, self.n)
+                r_lo, r_hi = max(j_lo - j0, 0), min(j_hi - j0, self.n)
+            _kernels.classify_unroll_window(
+                self._best,
+                self._best_cls,
+                self._person,
+                self._last_obs,
+                self._observed,
+                (j0 + idx) % self.n,
+                (i0 + idx) % self.n,
+                self.frame_index,
+                alpha,
+                thr,
+                r_lo,
+                r_hi,
+                c_lo,
+                c_hi,
+                out_cls,
+                out_obs,
+            )
+            return out_cls, out_obs
         _kernels.classify_unroll(
             self._best,
             self._best_cls,
