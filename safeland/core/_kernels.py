@@ -567,6 +567,38 @@ def _classify_run(
 
 
 @njit(cache=True, nogil=True)
+def uniform_blocks(words, y0, factor, per_block, rep, word_ok, uniform):
+    """Which blocks of the block row starting at image row `y0` hold one id: uniform[c].
+
+    `words` are the ids read as unsigned words (`per_block` words to a block row), `rep` the
+    word of all ids 1 (0x0101...). A block is of one id when each of its words is its first id
+    times `rep` and they all equal its first word; a whole block row is tested a word at a time
+    (loops the compiler vectorises), `word_ok` (n_words,) being scratch. Shared by the truth
+    block fractions and the noisy segmenter's block labels.
+    """
+    top = words[y0]
+    n_words = word_ok.shape[0]
+    low = np.uint64(255)
+    for j in range(n_words):
+        t = np.uint64(top[j])
+        word_ok[j] = t == (t & low) * rep
+    for y in range(y0 + 1, y0 + factor):
+        row = words[y]
+        for j in range(n_words):
+            word_ok[j] &= row[j] == top[j]
+    if per_block == 1:
+        for c in range(uniform.shape[0]):
+            uniform[c] = word_ok[c]
+    else:
+        for c in range(uniform.shape[0]):
+            j0 = c * per_block
+            u = True
+            for j in range(j0, j0 + per_block):
+                u &= word_ok[j] & (top[j] == top[j0])
+            uniform[c] = u
+
+
+@njit(cache=True, nogil=True)
 def block_fractions(ids, words, factor, per_block, rep, dynamic_priority, out):
     """Class ids (H, W) -> class fractions over factor x factor blocks, written to out (C, h, w).
 
@@ -588,30 +620,18 @@ def block_fractions(ids, words, factor, per_block, rep, dynamic_priority, out):
     w = out.shape[2]
     n_words = w * per_block
     cnt = np.zeros(256, dtype=np.int32)  # per-id counts of a mixed block, reset after each
-    word_ok = np.empty(n_words, dtype=np.bool_)  # one id in the word, the same down the block
+    word_ok = np.empty(n_words, dtype=np.bool_)  # scratch of uniform_blocks
+    uniform = np.empty(w, dtype=np.bool_)
     lab = np.empty(w, dtype=np.int32)  # the block's id when it holds one, else -1
     oflat = out.reshape(-1)
     low = np.uint64(255)
     for r in range(h):
         y0 = r * factor
         top = words[y0]
-        for j in range(n_words):
-            t = np.uint64(top[j])
-            word_ok[j] = t == (t & low) * rep
-        for y in range(y0 + 1, y0 + factor):
-            row = words[y]
-            for j in range(n_words):
-                word_ok[j] &= row[j] == top[j]
-        if per_block == 1:
-            for c in range(w):
-                lab[c] = np.int32(np.uint64(top[c]) & low) if word_ok[c] else np.int32(-1)
-        else:
-            for c in range(w):
-                j0 = c * per_block
-                u = True
-                for j in range(j0, j0 + per_block):
-                    u &= word_ok[j] & (top[j] == top[j0])
-                lab[c] = np.int32(np.uint64(top[j0]) & low) if u else np.int32(-1)
+        uniform_blocks(words, y0, factor, per_block, rep, word_ok, uniform)
+        for c in range(w):
+            j0 = c * per_block
+            lab[c] = np.int32(np.uint64(top[j0]) & low) if uniform[c] else np.int32(-1)
         # one class (dynamic or not) fills the block: fraction 1 (an id >= C: all 0)
         # (flat indices: a row view per plane would cost a reference count update each)
         for k in range(C):

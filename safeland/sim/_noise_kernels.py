@@ -15,6 +15,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from safeland.core._kernels import uniform_blocks  # the word-at-a-time one-id block test
+
 
 @njit(cache=True, nogil=True)
 def argmax_chw(values, out):
@@ -132,7 +134,7 @@ def block_labels(ids, words, factor, per_block, rep, n_classes, person, labels, 
     w = labels.shape[1]
     n_words = w * per_block
     cnt = np.zeros(256, dtype=np.int64)
-    word_ok = np.empty(n_words, dtype=np.bool_)  # one id in the word, the same down the block
+    word_ok = np.empty(n_words, dtype=np.bool_)  # scratch of uniform_blocks
     uniform = np.empty(w, dtype=np.bool_)
     low = np.uint64(255)
     n_person = 0
@@ -141,23 +143,7 @@ def block_labels(ids, words, factor, per_block, rep, n_classes, person, labels, 
         top = words[y0]
         lrow = labels[r]
         prow = has_person[r]
-        for j in range(n_words):
-            t = np.uint64(top[j])
-            word_ok[j] = t == (t & low) * rep
-        for y in range(y0 + 1, y0 + factor):
-            row = words[y]
-            for j in range(n_words):
-                word_ok[j] &= row[j] == top[j]
-        if per_block == 1:
-            for c in range(w):
-                uniform[c] = word_ok[c]
-        else:
-            for c in range(w):
-                j0 = c * per_block
-                u = True
-                for j in range(j0, j0 + per_block):
-                    u &= word_ok[j] & (top[j] == top[j0])
-                uniform[c] = u
+        uniform_blocks(words, y0, factor, per_block, rep, word_ok, uniform)
         for c in range(w):  # as if every block were of its first id
             v0 = np.intp(np.uint64(top[c * per_block]) & low)
             lrow[c] = v0 if v0 < n_classes else 0
