@@ -468,34 +468,17 @@ class GroundMap:
         idx = np.arange(self.n)
         thr = self.map_cfg.evidence_threshold
         alpha = self.fusion_cfg.alpha
+        # the whole map, unless only the evidence box can hold a class: a cell never fused since
+        # it was cleared (best = person = 0, not observed, age >= 0) is UNKNOWN, as
+        # eff = -alpha * age <= 0 < thr
+        r_lo, r_hi, c_lo, c_hi = 0, self.n, 0, self.n
         if np.float32(thr) > 0 and 0 <= np.float32(alpha) < np.inf and self.origin_ij is not None:
-            # a cell never fused since it was cleared (best = person = 0, not observed, age >= 0)
-            # is UNKNOWN: eff = -alpha * age <= 0 < thr; only the evidence box is classified
             r_lo = r_hi = c_lo = c_hi = 0
             if self._evidence is not None:
                 i_lo, i_hi, j_lo, j_hi = self._evidence
                 c_lo, c_hi = max(i_lo - i0, 0), min(i_hi - i0, self.n)
                 r_lo, r_hi = max(j_lo - j0, 0), min(j_hi - j0, self.n)
-            _kernels.classify_unroll_window(
-                self._best,
-                self._best_cls,
-                self._person,
-                self._last_obs,
-                self._observed,
-                (j0 + idx) % self.n,
-                (i0 + idx) % self.n,
-                self.frame_index,
-                alpha,
-                thr,
-                r_lo,
-                r_hi,
-                c_lo,
-                c_hi,
-                out_cls,
-                out_obs,
-            )
-            return out_cls, out_obs
-        _kernels.classify_unroll(
+        _kernels.classify_unroll_window(
             self._best,
             self._best_cls,
             self._person,
@@ -504,8 +487,12 @@ class GroundMap:
             (j0 + idx) % self.n,
             (i0 + idx) % self.n,
             self.frame_index,
-            self.fusion_cfg.alpha,
-            self.map_cfg.evidence_threshold,
+            alpha,
+            thr,
+            r_lo,
+            r_hi,
+            c_lo,
+            c_hi,
             out_cls,
             out_obs,
         )
