@@ -1,4 +1,5 @@
-"""The SegFormer models SafeLand builds, saves and exports (torch, transformers imported lazily)."""
+"""The models SafeLand builds, saves and exports: SegFormers, and the small CNNs of `cnn.py`
+(torch, transformers imported lazily)."""
 
 from __future__ import annotations
 
@@ -17,7 +18,10 @@ __all__ = [
     "FoldedHeadModel",
     "ONNX_FILE",
     "SoftmaxModel",
+    "arch_names",
+    "build_model",
     "build_segformer",
+    "is_cnn",
     "export_onnx",
     "quiet_hf",
     "save_model_folder",
@@ -77,6 +81,38 @@ def quiet_hf() -> Any:
             yield
     finally:
         hf_logging.set_verbosity(level)
+
+
+def is_cnn(arch_or_model: Any) -> bool:
+    """Whether an architecture name, or a built model, is one of the CNNs (not a SegFormer)."""
+    from safeland.segmentation.cnn import CNN_ARCHITECTURES
+
+    if isinstance(arch_or_model, str):
+        return arch_or_model in CNN_ARCHITECTURES
+    return hasattr(arch_or_model, "safeland_arch")
+
+
+def arch_names() -> tuple[str, ...]:
+    """Every architecture `build_model` knows: the SegFormers, then the CNNs."""
+    from safeland.segmentation.cnn import CNN_ARCHITECTURES
+
+    return (*ARCHITECTURES, *CNN_ARCHITECTURES)
+
+
+def build_model(arch: str = "safeland-tiny", *, num_labels: int = NUM_CLASSES) -> Any:
+    """A randomly initialised model of any named architecture: its call takes `pixel_values`
+    and returns an object with `.logits` at 1/4 of the input.
+
+    Raises:
+        SegmentationError: an unknown name.
+    """
+    from safeland.segmentation.cnn import build_cnn
+
+    if is_cnn(arch):
+        return build_cnn(arch, num_labels=num_labels)
+    if arch not in ARCHITECTURES:
+        raise SegmentationError(f"unknown architecture {arch!r}; one of {', '.join(arch_names())}")
+    return build_segformer(arch, num_labels=num_labels)
 
 
 def build_segformer(arch: str = "safeland-tiny", *, num_labels: int = NUM_CLASSES) -> Any:
@@ -180,8 +216,9 @@ def FoldedHeadModel(model: Any) -> Any:  # noqa: N802 - a class factory (torch i
 
 
 def export_onnx(model: Any, path: str | Path, *, height_px: int = 352, width_px: int = 640) -> Path:
-    """Export `model` (a SegFormer) as ONNX with the softmax in the graph and dynamic H, W; the
-    decode head is folded (`FoldedHeadModel`: the same function, about 10 % faster on CPU).
+    """Export `model` (a SegFormer or a CNN) as ONNX with the softmax in the graph and dynamic
+    H, W. A SegFormer's decode head is folded (`FoldedHeadModel`: the same function, about 10 %
+    faster on CPU); a CNN is exported as it is (the exporter folds its batch norms).
 
     Uses the legacy TorchScript exporter (no onnxscript here). That exporter restores the module's
     previous train/eval mode afterwards, so the model is put back in eval mode explicitly.
@@ -191,7 +228,7 @@ def export_onnx(model: Any, path: str | Path, *, height_px: int = 352, width_px:
     p = Path(path)
     was_training = model.training
     model.eval()
-    wrapped = FoldedHeadModel(model).eval()
+    wrapped = (SoftmaxModel(model) if is_cnn(model) else FoldedHeadModel(model)).eval()
     x = torch.zeros(1, 3, height_px, width_px)
     with torch.no_grad(), contextlib.redirect_stderr(io.StringIO()):
         import warnings
@@ -221,8 +258,9 @@ def save_model_folder(
     fp16: bool = True,
     onnx: bool = True,
 ) -> Path:
-    """Write a model folder: save_pretrained (config.json + model.safetensors), the preprocessing
-    JSON and, with `onnx`, model.onnx (fp32). `fp16` halves the safetensors file."""
+    """Write a model folder: save_pretrained (config.json + model.safetensors; for a CNN
+    cnn_config.json + model.safetensors), the preprocessing JSON and, with `onnx`, model.onnx
+    (fp32). `fp16` halves the safetensors file."""
     import copy
 
     out = Path(folder)
@@ -230,6 +268,12 @@ def save_model_folder(
     m = copy.deepcopy(model).eval()
     if onnx:
         export_onnx(m, out / ONNX_FILE)
+    if is_cnn(m):
+        from safeland.segmentation.cnn import save_cnn_weights
+
+        save_cnn_weights(m, out, fp16=fp16)
+        prep.save(out)
+        return out
     if fp16:
         m = m.half()
     with quiet_hf():

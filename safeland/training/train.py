@@ -309,11 +309,42 @@ def _autocast(device: Any, dtype: Any) -> Any:
     return torch.autocast(device_type=device.type, dtype=dtype)
 
 
+def _read_checkpoint(path: Path, arch: str) -> dict[str, Any]:
+    """The checkpoint to resume, checked to be of `arch`."""
+    import torch
+
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=False)
+        if not isinstance(ck, dict) or "model" not in ck:
+            raise ValueError("not a training checkpoint")
+    except Exception as err:  # a torn or foreign file
+        raise SegmentationError(f"{path}: cannot resume ({err}); delete it to start over") from err
+    if ck.get("arch") != arch:
+        raise SegmentationError(
+            f"{path}: cannot resume: the checkpoint is {ck.get('arch')}, not --arch {arch}"
+        )
+    return ck
+
+
 def _load_init(model: Any, folder: str) -> None:
     """Copy the weights of a model folder of the same architecture into `model` (strict)."""
-    from transformers import SegformerForSemanticSegmentation
+    from safeland.segmentation.model import is_cnn, quiet_hf
 
-    from safeland.segmentation.model import quiet_hf
+    if is_cnn(model):
+        from safeland.segmentation.cnn import load_cnn_folder
+
+        try:
+            src = load_cnn_folder(folder)
+        except SegmentationError as err:
+            raise SegmentationError(f"--init {folder}: {err}") from err
+        if src.safeland_arch != model.safeland_arch or src.num_labels != model.num_labels:
+            raise SegmentationError(
+                f"--init {folder}: holds {src.safeland_arch} ({src.num_labels} classes), "
+                f"not {model.safeland_arch} ({model.num_labels})"
+            )
+        model.load_state_dict(src.state_dict(), strict=True)
+        return
+    from transformers import SegformerForSemanticSegmentation
 
     if not (Path(folder) / "config.json").is_file():
         raise SegmentationError(f"--init {folder}: not a model folder (no config.json)")
@@ -356,7 +387,8 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
     import torch
     from tqdm import tqdm
 
-    from safeland.segmentation.model import build_segformer, save_model_folder
+    from safeland.segmentation.cnn import CNN_CONFIG_FILE
+    from safeland.segmentation.model import build_model, is_cnn, save_model_folder
 
     torch.set_num_threads(cfg.threads)
     cv2.setNumThreads(cfg.threads)  # the crop sampler's resizes: the same thread budget
@@ -366,11 +398,20 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
         log("--amp: mixed precision is for CUDA only; training in float32 on the CPU")
     if device.type == "cuda":
         torch.backends.cudnn.benchmark = True
-    if cfg.init and not (Path(cfg.init) / "config.json").is_file():  # before the data loads
-        raise SegmentationError(f"--init {cfg.init}: not a model folder (no config.json)")
+    model = build_model(cfg.arch)  # an unknown --arch fails before the data loads
+    channels_last = is_cnn(cfg.arch)  # depthwise convs train ~30 % faster so on the CPU
+    init_file = CNN_CONFIG_FILE if channels_last else "config.json"
+    if cfg.init and not (Path(cfg.init) / init_file).is_file():  # before the data loads
+        raise SegmentationError(
+            f"--init {cfg.init}: not a {cfg.arch} model folder (no {init_file})"
+        )
     out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
     ckpt_path = out / "checkpoint.pt"
+    # a checkpoint or --init folder of another architecture fails before the data loads
+    ck = _read_checkpoint(ckpt_path, cfg.arch) if ckpt_path.is_file() else None
+    if ck is None and cfg.init:
+        _load_init(model, cfg.init)
+    out.mkdir(parents=True, exist_ok=True)
     prep = Preprocessing()
     rng = np.random.default_rng(cfg.seed)
     torch.manual_seed(cfg.seed)
@@ -394,7 +435,9 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
     )
     sim_s = _Sampler(sim, cfg.crop_px, cfg.person_crop_p, rng, **aug) if sim else None
 
-    model = build_segformer(cfg.arch).to(device)
+    model = model.to(device)
+    if channels_last:
+        model = model.to(memory_format=torch.channels_last)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     scaler = torch.amp.GradScaler("cuda", enabled=amp_dtype is torch.float16)
     log(
@@ -404,22 +447,18 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
     )
     step, elapsed_s = 0, 0.0
     history: list[dict[str, Any]] = []
-    if ckpt_path.is_file():
+    if ck is not None:
         try:
-            ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
             model.load_state_dict(ck["model"])
             opt.load_state_dict(ck["opt"])
         except Exception as err:  # a torn or foreign file
             raise SegmentationError(
                 f"{ckpt_path}: cannot resume ({err}); delete it to start over"
             ) from err
-        if ck.get("arch") != cfg.arch:
-            raise SegmentationError(f"{ckpt_path}: checkpoint is {ck.get('arch')}, not {cfg.arch}")
         step, elapsed_s, history = ck["step"], ck["elapsed_s"], ck.get("history", [])
         rng.bit_generator.state = ck["rng"]
         log(f"resumed from {ckpt_path} at step {step}, {elapsed_s / 60:.1f} min")
     elif cfg.init:
-        _load_init(model, cfg.init)
         log(f"initialised from {cfg.init}")
 
     phase = str(cfg.extra.get("phase", ""))
@@ -486,6 +525,8 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
             xs.append(prep.normalize(img))
             ys.append(lab)
         x = torch.from_numpy(np.stack(xs)).to(device, non_blocking=True)
+        if channels_last:
+            x = x.to(memory_format=torch.channels_last)
         y = torch.from_numpy(np.stack(ys).astype(np.int64)).to(device, non_blocking=True)
         for g in opt.param_groups:
             g["lr"] = (

@@ -13,7 +13,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Add the `train-segmenter` and `eval-segmenter` commands."""
     t = sub.add_parser(
         "train-segmenter",
-        help="train the SegFormer segmenter (resumes from OUT/checkpoint.pt)",
+        help="train the segmenter, a SegFormer or a CNN (resumes from OUT/checkpoint.pt)",
     )
     t.add_argument(
         "--minutes", type=float, default=15.0, help="training wall time budget, in total"
@@ -40,7 +40,15 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=2)
-    t.add_argument("--arch", default="safeland-tiny", help="architecture name (see model.py)")
+    from safeland.segmentation.model import arch_names
+
+    t.add_argument(
+        "--arch",
+        default="safeland-tiny",
+        choices=arch_names(),
+        help="safeland-tiny (the shipped SegFormer) or cnn-tiny (a MobileNetV2-style CNN); "
+        "the others are for tests and speed comparisons",
+    )
     t.add_argument(
         "--rotate", action="store_true", help="random 90-degree rotations and vertical flips"
     )

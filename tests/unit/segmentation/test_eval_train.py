@@ -227,7 +227,7 @@ def test_train_segmenter_step_cap_device_eval_every_and_init(
         (["--device", "tpu"], "--device"),
         (["--max-steps", "-1"], "--max-steps"),
         (["--eval-every", "0"], "--eval-every"),
-        (["--init", str(tmp_path)], "not a model folder"),
+        (["--init", str(tmp_path)], "not a test-micro model folder (no config.json)"),
         (["--holdout", "graz_seq9"], "--holdout graz_seq9: no such sequence"),
     ]
     import torch
