@@ -110,8 +110,6 @@ def build_model(arch: str = "safeland-tiny", *, num_labels: int = NUM_CLASSES) -
 
     if is_cnn(arch):
         return build_cnn(arch, num_labels=num_labels)
-    if arch not in ARCHITECTURES:
-        raise SegmentationError(f"unknown architecture {arch!r}; one of {', '.join(arch_names())}")
     return build_segformer(arch, num_labels=num_labels)
 
 
@@ -120,7 +118,7 @@ def build_segformer(arch: str = "safeland-tiny", *, num_labels: int = NUM_CLASSE
     from transformers import SegformerConfig, SegformerForSemanticSegmentation
 
     if arch not in ARCHITECTURES:
-        raise SegmentationError(f"unknown architecture {arch!r}; one of {', '.join(ARCHITECTURES)}")
+        raise SegmentationError(f"unknown architecture {arch!r}; one of {', '.join(arch_names())}")
     names = CLASS_NAMES if num_labels == NUM_CLASSES else tuple(f"c{i}" for i in range(num_labels))
     cfg = SegformerConfig(  # type: ignore[call-arg]
         num_labels=num_labels,
@@ -272,11 +270,10 @@ def save_model_folder(
         from safeland.segmentation.cnn import save_cnn_weights
 
         save_cnn_weights(m, out, fp16=fp16)
-        prep.save(out)
-        return out
-    if fp16:
-        m = m.half()
-    with quiet_hf():
-        m.save_pretrained(str(out), safe_serialization=True)
+    else:
+        if fp16:
+            m = m.half()
+        with quiet_hf():
+            m.save_pretrained(str(out), safe_serialization=True)
     prep.save(out)
     return out

@@ -326,10 +326,14 @@ def _read_checkpoint(path: Path, arch: str) -> dict[str, Any]:
     return ck
 
 
-def _load_init(model: Any, folder: str) -> None:
-    """Copy the weights of a model folder of the same architecture into `model` (strict)."""
+def _load_init(model: Any, folder: str, arch: str) -> None:
+    """Copy the weights of a model folder of the same architecture (`arch`) into `model`."""
+    from safeland.segmentation.cnn import CNN_CONFIG_FILE
     from safeland.segmentation.model import is_cnn, quiet_hf
 
+    init_file = CNN_CONFIG_FILE if is_cnn(model) else "config.json"
+    if not (Path(folder) / init_file).is_file():
+        raise SegmentationError(f"--init {folder}: not a {arch} model folder (no {init_file})")
     if is_cnn(model):
         from safeland.segmentation.cnn import load_cnn_folder
 
@@ -346,8 +350,6 @@ def _load_init(model: Any, folder: str) -> None:
         return
     from transformers import SegformerForSemanticSegmentation
 
-    if not (Path(folder) / "config.json").is_file():
-        raise SegmentationError(f"--init {folder}: not a model folder (no config.json)")
     try:
         with quiet_hf():  # from_pretrained also renames keys saved by other transformers versions
             src = SegformerForSemanticSegmentation.from_pretrained(folder)
@@ -387,7 +389,6 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
     import torch
     from tqdm import tqdm
 
-    from safeland.segmentation.cnn import CNN_CONFIG_FILE
     from safeland.segmentation.model import build_model, is_cnn, save_model_folder
 
     torch.set_num_threads(cfg.threads)
@@ -400,17 +401,12 @@ def train(cfg: TrainConfig, *, log: Callable[[str], None] = print) -> dict[str, 
         torch.backends.cudnn.benchmark = True
     model = build_model(cfg.arch)  # an unknown --arch fails before the data loads
     channels_last = is_cnn(cfg.arch)  # depthwise convs train ~30 % faster so on the CPU
-    init_file = CNN_CONFIG_FILE if channels_last else "config.json"
-    if cfg.init and not (Path(cfg.init) / init_file).is_file():  # before the data loads
-        raise SegmentationError(
-            f"--init {cfg.init}: not a {cfg.arch} model folder (no {init_file})"
-        )
     out = Path(cfg.out)
     ckpt_path = out / "checkpoint.pt"
     # a checkpoint or --init folder of another architecture fails before the data loads
     ck = _read_checkpoint(ckpt_path, cfg.arch) if ckpt_path.is_file() else None
     if ck is None and cfg.init:
-        _load_init(model, cfg.init)
+        _load_init(model, cfg.init, cfg.arch)
     out.mkdir(parents=True, exist_ok=True)
     prep = Preprocessing()
     rng = np.random.default_rng(cfg.seed)
